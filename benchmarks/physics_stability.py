@@ -1,0 +1,67 @@
+"""How often the humanoid's physics blows up under random and bang-bang actions.
+
+Counts MuJoCo instabilities (its own warning + reset, which BatchedSim reports) over N envs x T
+control steps. Only blown-up envs are put back on their feet, fallen ones are not, so they keep
+thrashing on the floor: a harsher test than any policy's rollout. Rows vary the armature factor (armature = factor * kp * dt^2).
+
+    python benchmarks/physics_stability.py --envs 64 --steps 600 --results benchmarks/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+
+from tasktokens.assets.humanoid import ARMATURE_FACTOR, FRAME_SKIP, action_offset_scale, humanoid_xml
+from tasktokens.bench import machine, write_section
+from tasktokens.envs.sim import BatchedSim
+
+
+def blowups(armature_factor: float, actions: str, envs: int, steps: int, seed: int = 0) -> int:
+    model = mujoco.MjModel.from_xml_string(humanoid_xml(armature_factor))
+    sim = BatchedSim(model, envs)
+    sim.set_state(np.arange(envs), np.tile(model.qpos0, (envs, 1)), np.zeros((envs, model.nv)))
+    offset, scale = (np.asarray(v) for v in action_offset_scale(model))
+    rng = np.random.default_rng(seed)
+    count = 0
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (envs, model.nu))
+        sim.ctrl[:] = offset + scale * (np.sign(a) if actions == "bang-bang" else a)
+        failed = sim.step(FRAME_SKIP)
+        count += failed.size
+        if failed.size:
+            sim.set_state(failed, np.tile(model.qpos0, (failed.size, 1)), np.zeros((failed.size, model.nv)))
+    return count
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=600)
+    parser.add_argument("--factors", default="1,2,4")
+    parser.add_argument("--results", default=None)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    lines = ["| armature factor | uniform random actions | bang-bang actions (+-1) |", "|---|---|---|"]
+    for factor in (float(f) for f in args.factors.split(",")):
+        counts = [blowups(factor, kind, args.envs, args.steps) for kind in ("uniform", "bang-bang")]
+        shipped = " (shipped)" if factor == ARMATURE_FACTOR else ""
+        lines.append(f"| {factor:g}{shipped} | {counts[0]} | {counts[1]} |")
+        print(lines[-1], flush=True)
+    if args.results:
+        body = (
+            "## Physics stability (blow-ups MuJoCo detected and the env recovered from)\n\n"
+            f"Command: `python benchmarks/physics_stability.py --envs {args.envs} --steps {args.steps} "
+            f"--factors {args.factors} --results {args.results}`\n\n"
+            f"Machine: {machine()}; {args.envs} envs x {args.steps} control steps (4 substeps each) per cell, "
+            f"fallen humanoids are not reset and keep thrashing; took {time.perf_counter() - start:.0f} s.\n\n"
+            + "\n".join(lines)
+        )
+        write_section(args.results, "physics_stability", body)
+
+
+if __name__ == "__main__":
+    main()

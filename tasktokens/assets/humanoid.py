@@ -1,0 +1,223 @@
+"""Our MJCF humanoid, generated from a table: the DeepMimic "humanoid3d" skeleton in MuJoCo.
+
+Skeleton facts (segment offsets, shapes, masses: 15 bodies, 45 kg) are the DeepMimic character's,
+scaled to metres and turned from y-up to z-up; the MJCF itself is written here. Every spherical joint
+is a hinge triplet about the body's x, y, z axes (intrinsic Euler angles, which is what MuJoCo's hinge
+chain composes), knees and elbows are single hinges: 28 actuated DoF. Every body frame is aligned with the world at the
+rest pose, so converting and mirroring motion data needs no per-body frame corrections.
+
+PD control uses position actuators (kp on the actuator, kv = kp / 10), never joint stiffness, which
+MuJoCo treats as a passive spring. Stability at 1/120 s needs armature of the order of kp * dt**2.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import mujoco
+
+TIMESTEP = 1.0 / 120.0
+FRAME_SKIP = 4  # physics substeps per 30 Hz control step
+# Armature = ARMATURE_FACTOR * kp * dt^2 per hinge. Factor 1 blew up 226 times in 64 envs x 600
+# uniform-random-action steps, factor 2 never (benchmarks/physics_stability.py, RESULTS.md).
+ARMATURE_FACTOR = 2.0
+TRIPLET_SUFFIXES = ("_x", "_y", "_z")
+
+X, Y, Z, NEG_Y = (1, 0, 0), (0, 1, 0), (0, 0, 1), (0, -1, 0)
+
+
+@dataclass(frozen=True)
+class Joint:
+    name: str
+    axis: tuple[float, float, float]
+    range_deg: tuple[float, float]
+    kp: float
+
+
+@dataclass(frozen=True)
+class Body:
+    name: str
+    parent: str | None
+    pos: tuple[float, float, float]
+    geom: str  # MJCF attributes of the body's one collision geom
+    mass: float
+    joints: tuple[Joint, ...] = ()
+
+
+def _triplet(prefix: str, kp: float, ranges: dict[str, tuple], order: str = "xyz") -> tuple[Joint, ...]:
+    """A spherical joint as three hinges composed in `order` (intrinsic Euler angles)."""
+    axes = {"x": X, "y": Y, "z": Z}
+    return tuple(Joint(f"{prefix}_{a}", axes[a], ranges[a], kp) for a in order)
+
+
+def _mirror_range(r: tuple[float, float]) -> tuple[float, float]:
+    """Range of the hinge that mirrors a right-side x or z hinge on the left side (angle -> -angle)."""
+    return (-r[1], -r[0])
+
+
+# Right-side hinge ranges in degrees, (x, z, y) for hips/shoulders and (x, y, z) for ankles; they
+# admit every frame of the core clips and their mirrors (tests/envs/test_motion.py checks it).
+HIP = ((-100, 60), (-80, 80), (-150, 60))
+ANKLE = ((-60, 60), (-80, 90), (-60, 60))
+SHOULDER = ((-180, 60), (-120, 120), (-160, 160))
+
+
+def _side(side: str, sign: float) -> tuple[Body, ...]:
+    """One arm and one leg; sign is -1 for the right side (the humanoid faces +x, left is +y)."""
+
+    def lat(r: tuple[float, float]) -> tuple[float, float]:
+        return r if sign < 0 else _mirror_range(r)
+
+    # Hips and shoulders put the twist (z, along the limb) in the middle of the chain: flexion
+    # reaches 90 degrees in kicks and punches, where an x-y-z chain would hit gimbal lock.
+    hip = _triplet(f"{side}_hip", 500, {"x": lat(HIP[0]), "z": lat(HIP[1]), "y": HIP[2]}, "xzy")
+    ankle = _triplet(f"{side}_ankle", 400, {"x": lat(ANKLE[0]), "y": ANKLE[1], "z": lat(ANKLE[2])})
+    shoulder = _triplet(
+        f"{side}_shoulder", 400, {"x": lat(SHOULDER[0]), "z": lat(SHOULDER[1]), "y": SHOULDER[2]}, "xzy"
+    )
+    return (
+        Body(f"{side}_upper_arm", "torso", (-0.02405, sign * 0.18311, 0.2435),
+             'type="capsule" fromto="0 0 -0.05 0 0 -0.23" size="0.045"', 1.5, shoulder),
+        Body(f"{side}_lower_arm", f"{side}_upper_arm", (0, 0, -0.274788),
+             'type="capsule" fromto="0 0 -0.0525 0 0 -0.1875" size="0.04"', 1.0,
+             (Joint(f"{side}_elbow", NEG_Y, (0, 170), 300),)),
+        Body(f"{side}_hand", f"{side}_lower_arm", (0, 0, -0.258947), 'type="sphere" size="0.04"', 0.5),
+        Body(f"{side}_thigh", "pelvis", (0, sign * 0.084887, 0),
+             'type="capsule" fromto="0 0 -0.06 0 0 -0.36" size="0.055"', 4.5, hip),
+        Body(f"{side}_shin", f"{side}_thigh", (0, 0, -0.421546),
+             'type="capsule" fromto="0 0 -0.045 0 0 -0.355" size="0.05"', 3.0,
+             (Joint(f"{side}_knee", NEG_Y, (-160, 20), 500),)),
+        Body(f"{side}_foot", f"{side}_shin", (0, 0, -0.40987),
+             'type="box" pos="0.045 0 -0.0225" size="0.0885 0.045 0.0275"', 1.0, ankle),
+    )
+
+
+BODIES: tuple[Body, ...] = (
+    Body("pelvis", None, (0, 0, 0), 'type="sphere" pos="0 0 0.07" size="0.09"', 6.0),
+    Body("torso", "pelvis", (0, 0, 0.236151), 'type="sphere" pos="0 0 0.12" size="0.11"', 14.0,
+         _triplet("abdomen", 1000, {"x": (-60, 60), "y": (-60, 90), "z": (-60, 60)})),
+    Body("head", "torso", (0, 0, 0.223894), 'type="sphere" pos="0 0 0.175" size="0.1025"', 2.0,
+         _triplet("neck", 100, {"x": (-60, 60), "y": (-60, 90), "z": (-90, 90)})),
+    *_side("right", -1.0),
+    *_side("left", 1.0),
+)
+
+BODY_NAMES: tuple[str, ...] = tuple(b.name for b in BODIES)
+FOOT_BODIES: tuple[str, ...] = ("right_foot", "left_foot")
+FOOT_GEOMS: tuple[str, ...] = FOOT_BODIES  # each body's geom carries the body's name
+FLOOR_GEOM = "floor"
+STAND_HEIGHT = 0.89  # pelvis height with straight legs and the soles on the floor
+
+
+def _fmt(v: tuple[float, ...]) -> str:
+    return " ".join(f"{x:.6g}" for x in v)
+
+
+def _body_xml(body: Body, children: dict[str, list[Body]], indent: int, armature_factor: float) -> str:
+    pad = "  " * indent
+    lines = [f'{pad}<body name="{body.name}" pos="{_fmt(body.pos)}">']
+    if body.parent is None:
+        lines.append(f'{pad}  <freejoint name="root"/>')
+    for j in body.joints:
+        armature = armature_factor * j.kp * TIMESTEP**2
+        lines.append(
+            f'{pad}  <joint name="{j.name}" type="hinge" axis="{_fmt(j.axis)}" range="{_fmt(tuple(math.radians(a) for a in j.range_deg))}" '
+            f'armature="{armature:.5g}"/>'
+        )
+    lines.append(f'{pad}  <geom name="{body.name}" {body.geom} mass="{body.mass:g}"/>')
+    for child in children.get(body.name, []):
+        lines.append(_body_xml(child, children, indent + 1, armature_factor))
+    lines.append(f"{pad}</body>")
+    return "\n".join(lines)
+
+
+def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
+    """The humanoid MJCF as text: floor, light, a tracking camera, 15 bodies, 28 position actuators.
+
+    Sensors give every body's world linear then angular velocity at its frame origin, so that
+    batched stepping returns them without a Python loop.
+    """
+    children: dict[str, list[Body]] = {}
+    for b in BODIES[1:]:
+        children.setdefault(b.parent, []).append(b)
+    actuators = "\n".join(
+        f'    <position name="{j.name}" joint="{j.name}" kp="{j.kp:g}" kv="{j.kp / 10:g}" '
+        f'forcerange="{-j.kp / 2:g} {j.kp / 2:g}" ctrllimited="false"/>'
+        for b in BODIES
+        for j in b.joints
+    )
+    sensors = "\n".join(
+        f'    <{kind} name="{b.name}_{kind}" objtype="xbody" objname="{b.name}"/>'
+        for kind in ("framelinvel", "frameangvel")
+        for b in BODIES
+    )
+    root = _body_xml(BODIES[0], children, 2, armature_factor).replace(
+        f'<body name="pelvis" pos="0 0 0">', f'<body name="pelvis" pos="0 0 {STAND_HEIGHT:g}">', 1
+    )
+    return f"""<mujoco model="tasktokens_humanoid">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP:.10f}" integrator="implicitfast"/>
+  <visual><global offwidth="640" offheight="480"/></visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" rgb1=".25 .3 .35" rgb2=".35 .4 .45" width="512" height="512"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
+  </asset>
+  <default>
+    <geom rgba="0.85 0.6 0.45 1" condim="3" friction="1 0.005 0.0001"/>
+  </default>
+  <worldbody>
+    <light name="sun" pos="0 0 6" dir="0 0 -1" directional="true"/>
+    <geom name="{FLOOR_GEOM}" type="plane" size="0 0 0.05" material="grid"/>
+    <camera name="track" mode="trackcom" pos="0 -4 1.5" xyaxes="1 0 0 0 0.35 1"/>
+{root}
+  </worldbody>
+  <actuator>
+{actuators}
+  </actuator>
+  <sensor>
+{sensors}
+  </sensor>
+</mujoco>
+"""
+
+
+def humanoid_spec() -> mujoco.MjSpec:
+    """An editable spec of the humanoid, for tasks that add bodies (a box, markers) to the scene."""
+    return mujoco.MjSpec.from_string(humanoid_xml())
+
+
+@lru_cache(maxsize=1)
+def _compiled() -> mujoco.MjModel:
+    return humanoid_spec().compile()
+
+
+def humanoid_model() -> mujoco.MjModel:
+    """A fresh copy of the compiled humanoid (the compile is cached, copies are cheap)."""
+    return copy.copy(_compiled())
+
+
+def action_offset_scale(model: mujoco.MjModel) -> tuple[list[float], list[float]]:
+    """PD target = offset + scale * action, per actuated hinge (ASE/MaskedMimic convention).
+
+    Triplet hinges: offset 0, scale min(1.2 * max|limit|, pi). Single hinges (knees, elbows):
+    offset the middle of the range, scale 0.7 * its width.
+    """
+    offsets, scales = [], []
+    for a in range(model.nu):
+        j = model.actuator_trnid[a, 0]
+        lo, hi = model.jnt_range[j]
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if name.endswith(TRIPLET_SUFFIXES):
+            offsets.append(0.0)
+            scales.append(min(1.2 * max(abs(lo), abs(hi)), math.pi))
+        else:
+            offsets.append(0.5 * (lo + hi))
+            scales.append(0.7 * (hi - lo))
+    return offsets, scales
+
+
+if __name__ == "__main__":
+    print(humanoid_xml())

@@ -1,0 +1,173 @@
+"""Env throughput: HumanoidEnv vs raw MuJoCo stepping of the same model vs torchrl GymEnv.
+
+Every figure is control steps per second with uniform random actions in [-1, 1]. In one run, for
+each batch size N, the three are measured in alternation for a few rounds and the median of each is
+reported, so that the ratios compare measurements taken under the same machine load:
+
+* raw MuJoCo: `mujoco.batch.Batch` (and, for the record, `mujoco.rollout`) on the same model with
+  the same threads and 4 substeps per control step, with no Python beyond filling the controls:
+  the physical limit of this machine;
+* HumanoidEnv: `make_env("upright", N)` stepped as a torchrl collector steps it
+  (`step_and_maybe_reset`: actions, physics, observation, reward, done, partial resets);
+* GymEnv: torchrl `GymEnv("Humanoid-v5")` in a `SerialEnv(N)`, the standard torchrl way.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+
+from tasktokens.assets.humanoid import FRAME_SKIP, action_offset_scale, humanoid_model
+
+
+@dataclass
+class Row:
+    num_envs: int
+    raw_batch: float
+    raw_rollout: float
+    env: float
+    gym: float | None
+
+    @property
+    def env_vs_raw(self) -> float:
+        return self.env / max(self.raw_batch, self.raw_rollout)
+
+    @property
+    def env_vs_gym(self) -> float | None:
+        return None if self.gym is None else self.env / self.gym
+
+
+def _timed(step, min_seconds: float) -> float:
+    """Steps of `step()` per second over at least min_seconds (after one warm-up call)."""
+    step()
+    count, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < min_seconds:
+        count += step()
+    return count / elapsed
+
+
+def raw_batch_rate(num_envs: int, nthread: int, seconds: float) -> float:
+    model = humanoid_model()
+    offset, scale = (np.asarray(v) for v in action_offset_scale(model))
+    batch = mujoco.batch.Batch(model, nsim=num_envs, nthread=nthread, persistent=True)
+    ctrl = batch.bind("ctrl")
+    rng = np.random.default_rng(0)
+    stage = mujoco.mjtStage.mjSTAGE_VEL.value
+
+    def step() -> int:
+        ctrl[:] = offset + scale * rng.uniform(-1, 1, ctrl.shape)
+        batch.step(nstep=FRAME_SKIP, stage=stage)
+        return num_envs
+
+    return _timed(step, seconds)
+
+
+def raw_rollout_rate(num_envs: int, nthread: int, seconds: float) -> float:
+    from mujoco import rollout
+
+    model = humanoid_model()
+    offset, scale = (np.asarray(v) for v in action_offset_scale(model))
+    data = [mujoco.MjData(model) for _ in range(nthread)]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.zeros(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data[0], state0, spec)
+    state = np.tile(state0, (num_envs, 1))
+    rng = np.random.default_rng(0)
+    runner = rollout.Rollout(nthread=nthread)
+
+    def step() -> int:
+        nonlocal state
+        control = offset + scale * rng.uniform(-1, 1, (num_envs, 1, model.nu))
+        states, _ = runner.rollout(model, data, state, control, nstep=FRAME_SKIP)
+        state = states[:, -1]
+        return num_envs
+
+    try:
+        return _timed(step, seconds)
+    finally:
+        runner.close()
+
+
+def _torchrl_rate(env, seconds: float) -> float:
+    td = env.reset()
+    n = env.batch_size.numel()
+
+    def step() -> int:
+        nonlocal td
+        td.set("action", torch.rand(env.action_spec.shape) * 2 - 1)
+        _, td = env.step_and_maybe_reset(td)
+        return n
+
+    return _timed(step, seconds)
+
+
+def env_rate(num_envs: int, nthread: int, seconds: float) -> float:
+    from tasktokens.envs import make_env
+
+    return _torchrl_rate(make_env("upright", num_envs, seed=0, nthread=nthread), seconds)
+
+
+def gym_rate(num_envs: int, seconds: float) -> float:
+    from torchrl.envs import GymEnv, SerialEnv
+
+    env = SerialEnv(num_envs, lambda: GymEnv("Humanoid-v5"))
+    try:
+        return _torchrl_rate(env, seconds)
+    finally:
+        env.close()
+
+
+def run(sizes: tuple[int, ...] = (16, 64, 256), rounds: int = 3, seconds: float = 1.5,
+        gym: bool = True, nthread: int | None = None) -> list[Row]:
+    nthread = nthread or os.cpu_count() or 1
+    rows = []
+    for n in sizes:
+        samples: dict[str, list[float]] = {"raw_batch": [], "raw_rollout": [], "env": [], "gym": []}
+        for _ in range(rounds):
+            samples["raw_batch"].append(raw_batch_rate(n, nthread, seconds))
+            samples["env"].append(env_rate(n, nthread, seconds))
+            samples["raw_rollout"].append(raw_rollout_rate(n, nthread, seconds))
+            if gym:
+                samples["gym"].append(gym_rate(n, seconds))
+        med = {k: statistics.median(v) if v else None for k, v in samples.items()}
+        rows.append(Row(n, med["raw_batch"], med["raw_rollout"], med["env"], med["gym"]))
+    return rows
+
+
+def format_table(rows: list[Row]) -> str:
+    lines = [
+        "| N | raw mujoco.batch | raw mujoco.rollout | HumanoidEnv | HumanoidEnv / raw | GymEnv Humanoid-v5, SerialEnv(N) | HumanoidEnv / GymEnv |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        gym = "-" if r.gym is None else f"{r.gym:,.0f}"
+        ratio = "-" if r.env_vs_gym is None else f"{r.env_vs_gym:.1f}x"
+        lines.append(
+            f"| {r.num_envs} | {r.raw_batch:,.0f} | {r.raw_rollout:,.0f} | {r.env:,.0f} | "
+            f"{100 * r.env_vs_raw:.0f}% | {gym} | {ratio} |"
+        )
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    return f"{os.cpu_count()} cores, torch {torch.__version__}, mujoco {mujoco.__version__}, {torch.get_num_threads()} torch threads"
+
+
+def write_section(path: str, name: str, body: str) -> None:
+    """Replace (or append) the section between `<!-- name:begin -->` and `<!-- name:end -->`."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    text = open(path).read() if os.path.exists(path) else "# Benchmark results\n"
+    block = f"{begin}\n{body.strip()}\n{end}"
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    with open(path, "w") as f:
+        f.write(text)

@@ -1,0 +1,61 @@
+"""The `tasktokens` command: a thin layer over the Python API."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated env counts, got {text!r}") from None
+    if any(s < 1 for s in sizes):
+        raise argparse.ArgumentTypeError(f"env counts must be >= 1, got {text!r}")
+    return sizes
+
+
+def _bench(args: argparse.Namespace) -> None:
+    from tasktokens import bench
+
+    if args.rounds < 1 or args.seconds <= 0:
+        raise SystemExit("--rounds must be >= 1 and --seconds > 0")
+    start = time.perf_counter()
+    rows = bench.run(args.sizes, rounds=args.rounds, seconds=args.seconds, gym=not args.no_gym)
+    table = bench.format_table(rows)
+    print(table)
+    if args.results:
+        body = (
+            "## Env throughput (control steps/s, random actions)\n\n"
+            f"Command: `tasktokens bench --sizes {','.join(map(str, args.sizes))} --rounds {args.rounds} "
+            f"--seconds {args.seconds} --results {args.results}`"
+            f"{' --no-gym' if args.no_gym else ''}\n\n"
+            f"Machine: {bench.machine()}; medians of {args.rounds} alternating rounds of "
+            f"{args.seconds} s each; the whole run took {time.perf_counter() - start:.0f} s.\n\n"
+            "Raw = `mujoco.batch` / `mujoco.rollout` stepping the same model with the same threads and "
+            "4 substeps, no Python beyond the controls (HumanoidEnv / raw divides by the faster of "
+            "the two). HumanoidEnv is stepped as a torchrl collector steps it "
+            "(`step_and_maybe_reset`, with partial resets).\n\n" + table
+        )
+        bench.write_section(args.results, "env_throughput", body)
+        print(f"wrote {args.results}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("bench", help="env throughput vs raw MuJoCo and torchrl GymEnv")
+    p.add_argument("--sizes", type=_sizes, default=(16, 64, 256), help="env counts, e.g. 16,64,256")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--seconds", type=float, default=1.5, help="seconds per measurement")
+    p.add_argument("--no-gym", action="store_true", help="skip the GymEnv baseline")
+    p.add_argument("--results", default=None, help="write the table into this RESULTS.md")
+    p.set_defaults(func=_bench)
+    args = parser.parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,266 @@
+"""HumanoidEnv: N MuJoCo humanoids in one torchrl EnvBase, stepped in C threads.
+
+30 Hz control over 120 Hz physics (4 substeps). Actions in [-1, 1] per hinge become PD targets
+(offset + scale * a) of position actuators. Resets are partial (only the envs marked in "_reset"),
+to a standing pose or to a MotionLibrary frame (reference-state init). Falls terminate.
+
+Faults never crash the env and never produce NaN observations:
+
+* an action with a non-finite entry is replaced, for that env, by the zero action (PD targets at
+  the offsets) and flagged in `invalid_action`; finite actions are clipped to the action spec's
+  [-1, 1] (policy samples of a Gaussian exceed it a little), as torchrl's own envs expect;
+* an action of the wrong shape raises ValueError;
+* a simulation that goes unstable (MuJoCo warns and resets it) or turns non-finite is put back
+  at the standing pose, gets reward 0, terminates, and is flagged in `invalid_physics`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from tasktokens import keys
+from tasktokens.assets.humanoid import (
+    FOOT_BODIES,
+    FRAME_SKIP,
+    action_offset_scale,
+    humanoid_spec,
+)
+from tasktokens.envs.motion import MotionLibrary
+from tasktokens.envs.observations import heading, observation_size, state_observation
+from tasktokens.envs.physics import PhysicsParams
+from tasktokens.envs.rotations import quat_from_yaw, quat_mul, rotate_z
+from tasktokens.envs.sim import BatchedSim
+from tasktokens.envs.tasks.base import StepContext, Task
+from tasktokens.envs.tasks.upright import UprightTask
+
+RESET_MODES = ("stand", "motion")
+
+
+class HumanoidEnv(EnvBase):
+    """Batched humanoid env; the task object adds goal, reward and termination.
+
+    Args:
+        task: the Task (default: UprightTask, which rewards staying upright).
+        num_envs: number of simulations; the env's batch_size is [num_envs].
+        reset_mode: "stand" (the model's standing pose) or "motion" (a frame of `motion`).
+        motion: the MotionLibrary for "motion" resets (default: the shipped core set).
+        random_heading: turn every reset pose by a uniform random yaw.
+        frame_skip: physics substeps per control step (4: 30 Hz control at 120 Hz physics).
+        fall_height: an episode terminates when a body other than the feet is below this (m).
+        nthread: physics threads (default: one per core, at most num_envs).
+        seed: seed of the env's generator (resets, tasks and perturbation transforms draw from it).
+        device: where the output tensors live; physics always runs on the CPU.
+    """
+
+    batch_locked = True
+    INITIAL_STATE_POOL = 1024
+    _has_frame_skip = True  # frame_skip is physics substeps inside _step, not repeated env steps
+
+    def __init__(self, task: Task | None = None, num_envs: int = 1, *, reset_mode: str = "stand",
+                 motion: MotionLibrary | None = None, random_heading: bool = True,
+                 frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, nthread: int | None = None,
+                 seed: int | None = None, device: str | torch.device = "cpu") -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        if not isinstance(frame_skip, int) or frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
+        if reset_mode not in RESET_MODES:
+            raise ValueError(f"reset_mode must be one of {RESET_MODES}, got {reset_mode!r}")
+        if not (math.isfinite(fall_height) and fall_height >= 0):
+            raise ValueError(f"fall_height must be a finite height >= 0 m, got {fall_height!r}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.num_envs = num_envs
+        self.frame_skip = frame_skip
+        self.fall_height = fall_height
+        self.reset_mode = reset_mode
+        self.random_heading = random_heading
+        self.rng = torch.Generator()
+        if seed is not None:
+            self.rng.manual_seed(seed)
+        self.motion = motion if motion is not None or reset_mode == "stand" else MotionLibrary()
+
+        self.task = task if task is not None else UprightTask()
+        spec = humanoid_spec()
+        self.task.edit_scene(spec)
+        self.model = spec.compile()
+        self.sim = BatchedSim(self.model, num_envs, nthread=nthread)
+        self.physics = PhysicsParams(self.sim)
+        self.nq_humanoid, self.nv_humanoid = self._humanoid_sizes()
+        offset, scale = action_offset_scale(self.model)
+        self._action_offset = np.array(offset)
+        self._action_scale = np.array(scale)
+        names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, self.sim.num_bodies + 1)]
+        self._non_foot = np.array([n not in FOOT_BODIES for n in names])
+        self._stand_qpos = self.model.qpos0[: self.nq_humanoid].copy()
+        self._qpos, self._qvel = torch.from_numpy(self.sim.qpos), torch.from_numpy(self.sim.qvel)
+        self._pool: tuple[np.ndarray, np.ndarray] = (np.zeros((0, self.nq_humanoid)), np.zeros((0, self.nv_humanoid)))
+        self._pool_next = 0
+        self._physics_cache: tuple[int, TensorDictBase | None] = (-1, None)
+        self.task.bind(self)
+        self._make_specs()
+
+    def _humanoid_sizes(self) -> tuple[int, int]:
+        """qpos/qvel widths of the humanoid, which comes first; task bodies' joints follow."""
+        extra = [j for j in range(self.model.njnt) if self.model.jnt_bodyid[j] > self.sim.num_bodies]
+        if not extra:
+            return self.model.nq, self.model.nv
+        return int(self.model.jnt_qposadr[extra[0]]), int(self.model.jnt_dofadr[extra[0]])
+
+    # ----------------------------------------------------------------- specs
+    def _make_specs(self) -> None:
+        n, shape = self.num_envs, self.batch_size
+        flag = lambda: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=self.device)  # noqa: E731
+        obs = Composite(
+            {
+                keys.OBSERVATION: Unbounded((n, observation_size(self.sim.num_bodies)), device=self.device),
+                keys.PHYSICS: Composite(
+                    friction=Unbounded((n, 1), device=self.device),
+                    gravity=Unbounded((n, 3), device=self.device),
+                    mass=Unbounded((n, 1), device=self.device),
+                    shape=shape, device=self.device,
+                ),
+                keys.INVALID_PHYSICS: flag(),
+                keys.INVALID_ACTION: flag(),
+            },
+            shape=shape, device=self.device,
+        )
+        obs.update(self.task.observation_spec())
+        self.observation_spec = obs
+        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, self.model.nu), device=self.device)
+        self.reward_spec = Unbounded((n, 1), device=self.device)
+        self.full_done_spec = Composite(
+            {k: flag() for k in (keys.DONE, keys.TERMINATED, keys.TRUNCATED)}, shape=shape, device=self.device
+        )
+
+    # ----------------------------------------------------------------- state
+    def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor | np.ndarray,
+                  qvel: torch.Tensor | np.ndarray) -> None:
+        """Put envs env_ids at the given humanoid qpos (n, nq) and qvel (n, nv), world frame."""
+        self.sim.set_state(np.asarray(env_ids), np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64))
+
+    def _context(self, action: torch.Tensor | None) -> StepContext:
+        return StepContext(
+            bodies=self.sim.bodies(),
+            heading=torch.from_numpy(heading(self.sim.body_arrays().rot)),
+            qpos=self._qpos,
+            qvel=self._qvel,
+            action=action,
+        )
+
+    def _initial_state(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos, qvel) for `count` new episodes, taken from a pool drawn in one vectorised batch
+        (per-call sampling cost more than the physics step when a few envs reset every step)."""
+        if self._pool_next + count > len(self._pool[0]):
+            self._pool = self._draw_initial_states(max(self.INITIAL_STATE_POOL, count))
+            self._pool_next = 0
+        i = self._pool_next
+        self._pool_next += count
+        return self._pool[0][i : i + count], self._pool[1][i : i + count]
+
+    def _draw_initial_states(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        if self.reset_mode == "motion":
+            clip, times = self.motion.sample(count, self.rng)
+            qpos, qvel, lowest = self.motion.pose(clip, times)
+            qpos[:, :2] = 0.0
+            qpos[:, 2] -= lowest.clamp(max=0.0)  # mocap feet sink up to 6 cm: start on the floor
+        else:
+            qpos = torch.from_numpy(self._stand_qpos).repeat(count, 1)
+            qvel = torch.zeros(count, self.nv_humanoid, dtype=torch.float64)
+        if self.random_heading:
+            yaw = (torch.rand(count, generator=self.rng, dtype=torch.float64) * 2 - 1) * math.pi
+            qpos[:, 3:7] = quat_mul(quat_from_yaw(yaw), qpos[:, 3:7])
+            qvel[:, :3] = rotate_z(qvel[:, :3], yaw)
+        return qpos.numpy(), qvel.numpy()
+
+    # ----------------------------------------------------------------- reset
+    def reset_ids(self, tensordict: TensorDictBase | None) -> torch.Tensor:
+        """Ids of the envs a reset call concerns (all when there is no "_reset" mask)."""
+        mask = None if tensordict is None else tensordict.get(keys.RESET, None)
+        if mask is None:
+            return torch.arange(self.num_envs)
+        return mask.reshape(self.num_envs).nonzero().squeeze(-1).cpu()
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        ids = self.reset_ids(tensordict)
+        if len(ids):
+            qpos, qvel = self._initial_state(len(ids))
+            self.set_state(ids, qpos, qvel)
+            self.task.reset(ids, self._context(None))
+        no = np.zeros((self.num_envs, 1), dtype=bool)
+        return self._output(self._context(None), reward=None, terminated=no, invalid_physics=no, invalid_action=no)
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(keys.ACTION)
+        expected = (self.num_envs, self.model.nu)
+        if tuple(action.shape) != expected:
+            raise ValueError(f"action must have shape {expected} (num_envs, actuators), got {tuple(action.shape)}")
+        a = action.detach().cpu().numpy().astype(np.float64)
+        invalid_action = ~np.isfinite(a).all(axis=1, keepdims=True)
+        if invalid_action.any():
+            a[invalid_action[:, 0]] = 0.0
+        np.clip(a, -1.0, 1.0, out=a)
+        self.sim.ctrl[:] = self._action_offset + self._action_scale * a
+        failed = self.sim.step(self.frame_skip)
+        invalid_physics = np.zeros((self.num_envs, 1), dtype=bool)
+        if failed.size:
+            invalid_physics[failed] = True
+            stand = np.broadcast_to(self._stand_qpos, (failed.size, self.nq_humanoid))
+            self.sim.set_state(failed, stand, np.zeros((failed.size, self.nv_humanoid)))
+        ctx = self._context(torch.from_numpy(a))
+        reward = self.task.reward(ctx).reshape(self.num_envs, 1).float()
+        if failed.size:
+            reward[failed] = 0.0
+        terminated = self._fallen() | invalid_physics
+        terminated |= self.task.terminated(ctx).reshape(self.num_envs, 1).numpy()
+        return self._output(ctx, reward, terminated, invalid_physics, invalid_action)
+
+    def _fallen(self) -> np.ndarray:
+        heights = self.sim.body_arrays().pos[:, self._non_foot, 2]
+        return (heights < self.fall_height).any(axis=1, keepdims=True)
+
+    def _output(self, ctx: StepContext, reward: torch.Tensor | None, terminated: np.ndarray,
+                invalid_physics: np.ndarray, invalid_action: np.ndarray) -> TensorDictBase:
+        terminated = torch.from_numpy(terminated)
+        out = TensorDict(
+            {
+                keys.OBSERVATION: state_observation(self.sim.body_arrays(), ctx.heading.numpy()),
+                keys.PHYSICS: self._physics_entries(),
+                keys.INVALID_PHYSICS: torch.from_numpy(invalid_physics),
+                keys.INVALID_ACTION: torch.from_numpy(invalid_action),
+                keys.DONE: terminated.clone(),
+                keys.TERMINATED: terminated,
+                keys.TRUNCATED: torch.zeros_like(terminated),
+            },
+            batch_size=self.batch_size,
+        )
+        if reward is not None:
+            out.set(keys.REWARD, reward)
+        for key, value in self.task.observe(ctx).items():
+            out.set(key, value)
+        return out.to(self.device) if self.device != torch.device("cpu") else out
+
+    def _physics_entries(self) -> TensorDictBase:
+        """The ("physics", ...) entries, rebuilt only after the parameters change (never mutated)."""
+        p = self.physics
+        if self._physics_cache[0] != p.version:
+            entries = TensorDict(
+                friction=p.friction.float().unsqueeze(-1),
+                gravity=p.gravity.float(),
+                mass=p.mass.float().unsqueeze(-1),
+                batch_size=self.batch_size,
+            )
+            self._physics_cache = (p.version, entries)
+        return self._physics_cache[1]
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self.rng.manual_seed(int(seed))
+            self._pool_next = len(self._pool[0])  # redraw: the next episodes follow the new seed

@@ -1,0 +1,69 @@
+"""The task interface: what a task adds to HumanoidEnv (goal, reward, termination, success).
+
+HumanoidEnv owns the physics, resets, falls and the state observation; a task is a small object
+with hooks, in the manner of dm_control's composer.Task. Every hook is batched over the envs:
+tensors are (N, ...) and no hook loops over envs in Python.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import mujoco
+import torch
+from torchrl.data import Composite
+
+from tasktokens.envs.sim import BodyState
+
+if TYPE_CHECKING:
+    from tasktokens.envs.humanoid import HumanoidEnv
+
+
+@dataclass
+class StepContext:
+    """What a task sees after a physics step (or after a reset)."""
+
+    bodies: BodyState  # world-frame body kinematics, float64, (N, bodies, ...)
+    heading: torch.Tensor  # root yaw, (N,)
+    qpos: torch.Tensor  # (N, nq) float64
+    qvel: torch.Tensor  # (N, nv) float64
+    action: torch.Tensor | None  # the applied action in [-1, 1], (N, nu); None at reset
+
+
+class Task:
+    """Base class: a task with no goal, no reward and no termination of its own.
+
+    Subclasses override what they need. `bind` is called once by the env, before any reset.
+    """
+
+    name = "none"
+
+    def edit_scene(self, spec: mujoco.MjSpec) -> None:
+        """Add task bodies (boxes, markers) to the humanoid's scene before it is compiled."""
+
+    def bind(self, env: "HumanoidEnv") -> None:
+        """Attach to the env: its size, device, random generator and simulations."""
+        self.env = env
+        self.num_envs = env.num_envs
+        self.device = env.device
+        self.generator = env.rng
+
+    def observation_spec(self) -> Composite:
+        """Spec of the entries `observe` writes (batch dims included)."""
+        return Composite(shape=(self.num_envs,))
+
+    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+        """Start new episodes in envs env_ids (sample goals)."""
+
+    def observe(self, ctx: StepContext) -> dict:
+        """Task entries of the observation, keyed as in observation_spec."""
+        return {}
+
+    def reward(self, ctx: StepContext) -> torch.Tensor:
+        """(N,) reward of the step that led to ctx."""
+        return torch.zeros(self.num_envs, device=self.device)
+
+    def terminated(self, ctx: StepContext) -> torch.Tensor:
+        """(N,) bool: task-specific termination (falls are the env's)."""
+        return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)

@@ -1,0 +1,36 @@
+"""Every TensorDict key tasktokens reads or writes, named once.
+
+Nested keys are tuples, as TensorDict expects. Import the constants instead of
+spelling the strings, so that a rename happens in one place.
+"""
+
+# Standard torchrl keys, named here so that modules import them from one place.
+ACTION = "action"
+REWARD = "reward"
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+RESET = "_reset"
+
+# The MaskedMimic-style state observation in the heading frame (see envs/observations.py).
+OBSERVATION = "observation"
+
+# Per-simulation physics parameters, echoed so that loggers, critics and sweeps can see them.
+PHYSICS = "physics"
+FRICTION = (PHYSICS, "friction")
+GRAVITY = (PHYSICS, "gravity")
+MASS = (PHYSICS, "mass")
+
+# Faults the env recovered from, one flag per env and step (never NaN observations).
+INVALID_PHYSICS = "invalid_physics"
+INVALID_ACTION = "invalid_action"
+
+# Task entries: the goal the task encoder reads, and success bookkeeping.
+TASK = "task"
+TASK_GOAL = (TASK, "goal")
+SUCCESS = "success"
+SUCCESS_VALID = "success_valid"
+
+# Transforms that make_env adds.
+EPISODE_REWARD = "episode_reward"
+STEP_COUNT = "step_count"

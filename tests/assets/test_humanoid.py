@@ -1,0 +1,78 @@
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from tasktokens.assets.humanoid import (
+    ARMATURE_FACTOR,
+    BODY_NAMES,
+    STAND_HEIGHT,
+    TIMESTEP,
+    action_offset_scale,
+    humanoid_model,
+    humanoid_spec,
+    humanoid_xml,
+)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return humanoid_model()
+
+
+def test_deepmimic_skeleton_sizes(model):
+    assert model.nbody - 1 == len(BODY_NAMES) == 15
+    assert model.nu == 28 and model.nq == 35 and model.nv == 34
+    assert sum(model.body_mass) == pytest.approx(45.0)
+    assert model.opt.timestep == pytest.approx(1 / 120)
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_position_actuators_and_armature(model):
+    for a in range(model.nu):
+        kp = model.actuator_gainprm[a, 0]
+        assert model.actuator_biasprm[a, 1] == pytest.approx(-kp)  # position servo, not a joint spring
+        dof = model.jnt_dofadr[model.actuator_trnid[a, 0]]
+        assert model.dof_armature[dof] == pytest.approx(ARMATURE_FACTOR * kp * TIMESTEP**2, rel=1e-3)
+    assert (model.jnt_stiffness == 0).all()
+
+
+def test_rest_pose_is_world_aligned_and_standing(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.xquat[1:], np.tile([1, 0, 0, 0], (15, 1)), atol=1e-12)
+    assert data.xpos[model.body("pelvis").id][2] == pytest.approx(STAND_HEIGHT)
+    lowest = min(data.geom_xpos[model.geom(f).id][2] - model.geom_size[model.geom(f).id][2]
+                 for f in ("right_foot", "left_foot"))
+    assert 0.0 < lowest < 0.02  # soles just above the floor
+
+
+def test_left_and_right_are_mirror_images(model):
+    for name in BODY_NAMES:
+        if name.startswith("left_"):
+            right = model.body(name.replace("left_", "right_"))
+            left = model.body(name)
+            np.testing.assert_allclose(left.pos * [1, -1, 1], right.pos)
+            assert left.mass == right.mass
+
+
+def test_action_scaling_follows_joint_ranges(model):
+    offset, scale = action_offset_scale(model)
+    for a in range(model.nu):
+        j = model.actuator_trnid[a, 0]
+        lo, hi = model.jnt_range[j]
+        if model.joint(j).name.endswith(("knee", "elbow")):
+            assert offset[a] == pytest.approx((lo + hi) / 2) and scale[a] == pytest.approx(0.7 * (hi - lo))
+        else:
+            assert offset[a] == 0 and scale[a] == pytest.approx(min(1.2 * max(-lo, hi), math.pi))
+
+
+def test_spec_is_editable_for_task_bodies():
+    spec = humanoid_spec()
+    box = spec.worldbody.add_body(name="box", pos=[2, 0, 0.9])
+    box.add_freejoint()
+    box.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.2, 0.2, 0.9], mass=8.6)
+    model = spec.compile()
+    assert model.nbody == 17 and model.nq == 42
+    assert "<mujoco" in humanoid_xml()
