@@ -7,8 +7,9 @@ reported, so that the ratios compare measurements taken under the same machine l
 * raw MuJoCo: `mujoco.batch.Batch` (and, for the record, `mujoco.rollout`) on the same model with
   the same threads and 4 substeps per control step, with no Python beyond filling the controls:
   the physical limit of this machine;
-* HumanoidEnv: `make_env("upright", N)` stepped as a torchrl collector steps it
-  (`step_and_maybe_reset`: actions, physics, observation, reward, done, partial resets);
+* HumanoidEnv, bare and as `make_env("upright", N)` returns it (+ StepCounter, RewardSum), stepped
+  as a torchrl collector steps it (`step_and_maybe_reset`: actions, physics, observation, reward,
+  done, partial resets of the envs that fell);
 * GymEnv: torchrl `GymEnv("Humanoid-v5")` in a `SerialEnv(N)`, the standard torchrl way.
 """
 
@@ -32,12 +33,17 @@ class Row:
     num_envs: int
     raw_batch: float
     raw_rollout: float
-    env: float
+    env: float  # the bare HumanoidEnv
+    made_env: float  # make_env: HumanoidEnv + StepCounter + RewardSum
     gym: float | None
 
     @property
     def env_vs_raw(self) -> float:
         return self.env / max(self.raw_batch, self.raw_rollout)
+
+    @property
+    def made_env_vs_raw(self) -> float:
+        return self.made_env / max(self.raw_batch, self.raw_rollout)
 
     @property
     def env_vs_gym(self) -> float | None:
@@ -108,10 +114,17 @@ def _torchrl_rate(env, seconds: float) -> float:
     return _timed(step, seconds)
 
 
-def env_rate(num_envs: int, nthread: int, seconds: float) -> float:
+def env_rate(num_envs: int, nthread: int, seconds: float, motion=None) -> float:
+    from tasktokens.envs import HumanoidEnv
+
+    env = HumanoidEnv(num_envs=num_envs, reset_mode="motion", motion=motion, seed=0, nthread=nthread)
+    return _torchrl_rate(env, seconds)
+
+
+def made_env_rate(num_envs: int, nthread: int, seconds: float, motion=None) -> float:
     from tasktokens.envs import make_env
 
-    return _torchrl_rate(make_env("upright", num_envs, seed=0, nthread=nthread), seconds)
+    return _torchrl_rate(make_env("upright", num_envs, seed=0, nthread=nthread, motion=motion), seconds)
 
 
 def gym_rate(num_envs: int, seconds: float) -> float:
@@ -126,32 +139,37 @@ def gym_rate(num_envs: int, seconds: float) -> float:
 
 def run(sizes: tuple[int, ...] = (16, 64, 256), rounds: int = 3, seconds: float = 1.5,
         gym: bool = True, nthread: int | None = None) -> list[Row]:
+    from tasktokens.envs import MotionLibrary
+
     nthread = nthread or os.cpu_count() or 1
+    motion = MotionLibrary()
     rows = []
     for n in sizes:
-        samples: dict[str, list[float]] = {"raw_batch": [], "raw_rollout": [], "env": [], "gym": []}
+        samples: dict[str, list[float]] = {k: [] for k in ("raw_batch", "raw_rollout", "env", "made_env", "gym")}
         for _ in range(rounds):
             samples["raw_batch"].append(raw_batch_rate(n, nthread, seconds))
-            samples["env"].append(env_rate(n, nthread, seconds))
+            samples["env"].append(env_rate(n, nthread, seconds, motion))
             samples["raw_rollout"].append(raw_rollout_rate(n, nthread, seconds))
+            samples["made_env"].append(made_env_rate(n, nthread, seconds, motion))
             if gym:
                 samples["gym"].append(gym_rate(n, seconds))
         med = {k: statistics.median(v) if v else None for k, v in samples.items()}
-        rows.append(Row(n, med["raw_batch"], med["raw_rollout"], med["env"], med["gym"]))
+        rows.append(Row(n, med["raw_batch"], med["raw_rollout"], med["env"], med["made_env"], med["gym"]))
     return rows
 
 
 def format_table(rows: list[Row]) -> str:
     lines = [
-        "| N | raw mujoco.batch | raw mujoco.rollout | HumanoidEnv | HumanoidEnv / raw | GymEnv Humanoid-v5, SerialEnv(N) | HumanoidEnv / GymEnv |",
-        "|---|---|---|---|---|---|---|",
+        "| N | raw mujoco.batch | raw mujoco.rollout | HumanoidEnv | / raw | make_env | / raw "
+        "| GymEnv Humanoid-v5, SerialEnv(N) | HumanoidEnv / GymEnv |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         gym = "-" if r.gym is None else f"{r.gym:,.0f}"
         ratio = "-" if r.env_vs_gym is None else f"{r.env_vs_gym:.1f}x"
         lines.append(
             f"| {r.num_envs} | {r.raw_batch:,.0f} | {r.raw_rollout:,.0f} | {r.env:,.0f} | "
-            f"{100 * r.env_vs_raw:.0f}% | {gym} | {ratio} |"
+            f"{100 * r.env_vs_raw:.0f}% | {r.made_env:,.0f} | {100 * r.made_env_vs_raw:.0f}% | {gym} | {ratio} |"
         )
     return "\n".join(lines)
 

@@ -36,8 +36,9 @@ def _bench(args: argparse.Namespace) -> None:
             f"{args.seconds} s each; the whole run took {time.perf_counter() - start:.0f} s.\n\n"
             "Raw = `mujoco.batch` / `mujoco.rollout` stepping the same model with the same threads and "
             "4 substeps, no Python beyond the controls (HumanoidEnv / raw divides by the faster of "
-            "the two). HumanoidEnv is stepped as a torchrl collector steps it "
-            "(`step_and_maybe_reset`, with partial resets).\n\n" + table
+            "the two). HumanoidEnv (bare, and as make_env returns it with StepCounter and RewardSum) "
+            "is stepped as a torchrl collector steps it (`step_and_maybe_reset`, with partial resets "
+            "of the envs that fell, which under random actions happens at nearly every step).\n\n" + table
         )
         bench.write_section(args.results, "env_throughput", body)
         print(f"wrote {args.results}")

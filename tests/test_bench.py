@@ -24,5 +24,5 @@ def test_bench_refuses_bad_sizes():
 
 
 def test_ratio_uses_the_faster_raw_backend():
-    row = bench.Row(64, raw_batch=100.0, raw_rollout=200.0, env=150.0, gym=30.0)
-    assert row.env_vs_raw == 0.75 and row.env_vs_gym == 5.0
+    row = bench.Row(64, raw_batch=100.0, raw_rollout=200.0, env=150.0, made_env=140.0, gym=30.0)
+    assert row.env_vs_raw == 0.75 and row.made_env_vs_raw == 0.7 and row.env_vs_gym == 5.0

@@ -189,12 +189,14 @@ class HumanoidEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         ids = self.reset_ids(tensordict)
+        ctx = self._context(None)
         if len(ids):
             qpos, qvel = self._initial_state(len(ids))
             self.set_state(ids, qpos, qvel)
-            self.task.reset(ids, self._context(None))
+            ctx.heading = torch.from_numpy(heading(self.sim.body_arrays().rot))
+            self.task.reset(ids, ctx)
         no = np.zeros((self.num_envs, 1), dtype=bool)
-        return self._output(self._context(None), reward=None, terminated=no, invalid_physics=no, invalid_action=no)
+        return self._output(ctx, reward=None, terminated=no, invalid_physics=no, invalid_action=no)
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
