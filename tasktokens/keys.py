@@ -28,8 +28,9 @@ INVALID_ACTION = "invalid_action"
 # Task entries: the goal the task encoder reads, and success bookkeeping.
 TASK = "task"
 TASK_GOAL = (TASK, "goal")
-SUCCESS = "success"
-SUCCESS_VALID = "success_valid"
+SUCCESS = "success"  # a success window closed at this step, and succeeded...
+SUCCESS_VALID = "success_valid"  # ...where this is True (no window closed elsewhere)
+TASK_ERROR = "task_error"  # the task's continuous error (speed error, hand distance, ...)
 
 # Transforms that make_env adds.
 EPISODE_REWARD = "episode_reward"

@@ -11,7 +11,7 @@ def test_bench_measures_every_column_and_writes_results(tmp_path, capsys):
     table = capsys.readouterr().out
     row = [line for line in table.splitlines() if line.startswith("| 2 |")][0]
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert all(float(c.rstrip("%x").replace(",", "")) > 0 for c in cells)
+    assert all(float(c.rstrip("%x").replace(",", "")) > 0 for c in cells), table
     text = results.read_text()
     assert "other section kept" in text and "<!-- env_throughput:begin -->" in text
     main(["bench", "--sizes", "2", "--rounds", "1", "--seconds", "0.05", "--no-gym", "--results", str(results)])

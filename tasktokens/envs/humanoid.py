@@ -53,7 +53,10 @@ class HumanoidEnv(EnvBase):
         motion: the MotionLibrary for "motion" resets (default: the shipped core set).
         random_heading: turn every reset pose by a uniform random yaw.
         frame_skip: physics substeps per control step (4: 30 Hz control at 120 Hz physics).
-        fall_height: an episode terminates when a body other than the feet is below this (m).
+        fall_height: a body other than the feet below this height (m) is a fall.
+        terminate_on_fall: falls end the episode (training); evaluation keeps going, so that a
+            fall fails the task's success windows instead.
+        max_episode_steps: episodes are truncated after this many control steps (None: never).
         nthread: physics threads (default: one per core, at most num_envs).
         seed: seed of the env's generator (resets, tasks and perturbation transforms draw from it).
         device: where the output tensors live; physics always runs on the CPU.
@@ -65,7 +68,8 @@ class HumanoidEnv(EnvBase):
 
     def __init__(self, task: Task | None = None, num_envs: int = 1, *, reset_mode: str = "stand",
                  motion: MotionLibrary | None = None, random_heading: bool = True,
-                 frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, nthread: int | None = None,
+                 frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
+                 max_episode_steps: int | None = None, nthread: int | None = None,
                  seed: int | None = None, device: str | torch.device = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
@@ -75,10 +79,16 @@ class HumanoidEnv(EnvBase):
             raise ValueError(f"reset_mode must be one of {RESET_MODES}, got {reset_mode!r}")
         if not (math.isfinite(fall_height) and fall_height >= 0):
             raise ValueError(f"fall_height must be a finite height >= 0 m, got {fall_height!r}")
+        if max_episode_steps is not None and (not isinstance(max_episode_steps, int) or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be a positive int or None, got {max_episode_steps!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
         self.frame_skip = frame_skip
         self.fall_height = fall_height
+        self.terminate_on_fall = terminate_on_fall
+        self.max_episode_steps = max_episode_steps
+        self.control_dt = frame_skip * humanoid_spec().option.timestep
+        self.episode_step = torch.zeros(num_envs, dtype=torch.long)
         self.reset_mode = reset_mode
         self.random_heading = random_heading
         self.rng = torch.Generator()
@@ -96,8 +106,9 @@ class HumanoidEnv(EnvBase):
         offset, scale = action_offset_scale(self.model)
         self._action_offset = np.array(offset)
         self._action_scale = np.array(scale)
-        names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, self.sim.num_bodies + 1)]
-        self._non_foot = np.array([n not in FOOT_BODIES for n in names])
+        self.body_names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b)
+                           for b in range(1, self.sim.num_bodies + 1)]
+        self._non_foot = np.array([n not in FOOT_BODIES for n in self.body_names])
         self._stand_qpos = self.model.qpos0[: self.nq_humanoid].copy()
         self._qpos, self._qvel = torch.from_numpy(self.sim.qpos), torch.from_numpy(self.sim.qvel)
         self._pool: tuple[np.ndarray, np.ndarray] = (np.zeros((0, self.nq_humanoid)), np.zeros((0, self.nv_humanoid)))
@@ -112,6 +123,13 @@ class HumanoidEnv(EnvBase):
         if not extra:
             return self.model.nq, self.model.nv
         return int(self.model.jnt_qposadr[extra[0]]), int(self.model.jnt_dofadr[extra[0]])
+
+    def body_index(self, name: str) -> int:
+        """Index of a humanoid body in the (N, bodies, ...) kinematics tensors."""
+        try:
+            return self.body_names.index(name)
+        except ValueError:
+            raise KeyError(f"no body {name!r}; bodies: {self.body_names}") from None
 
     # ----------------------------------------------------------------- specs
     def _make_specs(self) -> None:
@@ -128,6 +146,8 @@ class HumanoidEnv(EnvBase):
                 ),
                 keys.INVALID_PHYSICS: flag(),
                 keys.INVALID_ACTION: flag(),
+                keys.SUCCESS: flag(),
+                keys.SUCCESS_VALID: flag(),
             },
             shape=shape, device=self.device,
         )
@@ -152,6 +172,7 @@ class HumanoidEnv(EnvBase):
             qpos=self._qpos,
             qvel=self._qvel,
             action=action,
+            episode_step=self.episode_step,
         )
 
     def _initial_state(self, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -193,10 +214,12 @@ class HumanoidEnv(EnvBase):
         if len(ids):
             qpos, qvel = self._initial_state(len(ids))
             self.set_state(ids, qpos, qvel)
+            self.episode_step[ids] = 0
             ctx.heading = torch.from_numpy(heading(self.sim.body_arrays().rot))
             self.task.reset(ids, ctx)
         no = np.zeros((self.num_envs, 1), dtype=bool)
-        return self._output(ctx, reward=None, terminated=no, invalid_physics=no, invalid_action=no)
+        no_t = torch.from_numpy(no)
+        return self._output(ctx, None, no, no, no, no, (no_t, no_t))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -216,30 +239,40 @@ class HumanoidEnv(EnvBase):
             invalid_physics[failed] = True
             stand = np.broadcast_to(self._stand_qpos, (failed.size, self.nq_humanoid))
             self.sim.set_state(failed, stand, np.zeros((failed.size, self.nv_humanoid)))
+        self.episode_step += 1
         ctx = self._context(torch.from_numpy(a))
         reward = self.task.reward(ctx).reshape(self.num_envs, 1).float()
         if failed.size:
             reward[failed] = 0.0
-        terminated = self._fallen() | invalid_physics
-        terminated |= self.task.terminated(ctx).reshape(self.num_envs, 1).numpy()
-        return self._output(ctx, reward, terminated, invalid_physics, invalid_action)
+        terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1).numpy()
+        if self.terminate_on_fall:
+            terminated |= self._fallen()
+        truncated = np.zeros_like(terminated)
+        if self.max_episode_steps is not None:
+            truncated = (self.episode_step.numpy() >= self.max_episode_steps)[:, None] & ~terminated
+        success = self.task.update(ctx, torch.from_numpy(terminated | truncated).squeeze(-1))
+        success = tuple(s.reshape(self.num_envs, 1) for s in success)
+        return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 
     def _fallen(self) -> np.ndarray:
         heights = self.sim.body_arrays().pos[:, self._non_foot, 2]
         return (heights < self.fall_height).any(axis=1, keepdims=True)
 
     def _output(self, ctx: StepContext, reward: torch.Tensor | None, terminated: np.ndarray,
-                invalid_physics: np.ndarray, invalid_action: np.ndarray) -> TensorDictBase:
-        terminated = torch.from_numpy(terminated)
+                truncated: np.ndarray, invalid_physics: np.ndarray, invalid_action: np.ndarray,
+                success: tuple[torch.Tensor, torch.Tensor]) -> TensorDictBase:
+        terminated, truncated = torch.from_numpy(terminated), torch.from_numpy(truncated)
         out = TensorDict(
             {
                 keys.OBSERVATION: state_observation(self.sim.body_arrays(), ctx.heading.numpy()),
                 keys.PHYSICS: self._physics_entries(),
                 keys.INVALID_PHYSICS: torch.from_numpy(invalid_physics),
                 keys.INVALID_ACTION: torch.from_numpy(invalid_action),
-                keys.DONE: terminated.clone(),
+                keys.SUCCESS: success[0],
+                keys.SUCCESS_VALID: success[1],
+                keys.DONE: terminated | truncated,
                 keys.TERMINATED: terminated,
-                keys.TRUNCATED: torch.zeros_like(terminated),
+                keys.TRUNCATED: truncated,
             },
             batch_size=self.batch_size,
         )

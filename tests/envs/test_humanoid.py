@@ -9,6 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from tasktokens import keys
 from tasktokens.envs import HumanoidEnv, make_env
 from tasktokens.envs.motion import lowest_foot_point
+from tasktokens.envs.observations import heading, state_observation
 from tasktokens.envs.rotations import quat_from_yaw, quat_mul, rotate_z
 from tasktokens.envs.transforms import FrictionPerturbation, GravityPerturbation, MassPerturbation
 
@@ -52,7 +53,8 @@ def test_observation_is_heading_and_position_invariant():
     qpos[1, 3:7] = quat_mul(quat_from_yaw(yaw), torch.from_numpy(qpos[1, 3:7])).numpy()
     qvel[1, :3] = rotate_z(torch.from_numpy(qvel[1, :3]), yaw).numpy()  # world-frame root velocity
     env.set_state(torch.arange(2), qpos, qvel)
-    obs = env._output(env._context(None), None, *(np.zeros((2, 1), bool),) * 3)[keys.OBSERVATION]
+    bodies = env.sim.body_arrays()
+    obs = state_observation(bodies, heading(bodies.rot))
     torch.testing.assert_close(obs[0], obs[1], atol=1e-5, rtol=0)
 
 

@@ -1,8 +1,11 @@
 """Tasks for HumanoidEnv, one file each, looked up by name in TASKS."""
 
 from tasktokens.envs.tasks.base import StepContext, Task
+from tasktokens.envs.tasks.direction import DirectionTask
+from tasktokens.envs.tasks.reach import ReachTask
+from tasktokens.envs.tasks.steering import SteeringTask
 from tasktokens.envs.tasks.upright import UprightTask
 
-TASKS: dict[str, type[Task]] = {UprightTask.name: UprightTask}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (UprightTask, DirectionTask, SteeringTask, ReachTask)}
 
-__all__ = ["StepContext", "Task", "TASKS", "UprightTask"]
+__all__ = ["StepContext", "Task", "TASKS", "DirectionTask", "ReachTask", "SteeringTask", "UprightTask"]

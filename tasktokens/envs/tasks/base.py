@@ -29,6 +29,7 @@ class StepContext:
     qpos: torch.Tensor  # (N, nq) float64
     qvel: torch.Tensor  # (N, nv) float64
     action: torch.Tensor | None  # the applied action in [-1, 1], (N, nu); None at reset
+    episode_step: torch.Tensor  # control steps since each env's episode began, (N,)
 
 
 class Task:
@@ -62,8 +63,17 @@ class Task:
 
     def reward(self, ctx: StepContext) -> torch.Tensor:
         """(N,) reward of the step that led to ctx."""
-        return torch.zeros(self.num_envs, device=self.device)
+        return torch.zeros(self.num_envs)
 
     def terminated(self, ctx: StepContext) -> torch.Tensor:
         """(N,) bool: task-specific termination (falls are the env's)."""
-        return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        return torch.zeros(self.num_envs, dtype=torch.bool)
+
+    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """After the step's reward: book success, move the goal schedule on.
+
+        `ended` (N,) bool marks episodes that end at this step. Returns (success, valid), (N,)
+        bool: the results of the success windows that closed at this step.
+        """
+        none = torch.zeros(self.num_envs, dtype=torch.bool)
+        return none, none
