@@ -114,10 +114,11 @@ def _torchrl_rate(env, seconds: float) -> float:
     return _timed(step, seconds)
 
 
-def env_rate(num_envs: int, nthread: int, seconds: float, motion=None) -> float:
+def env_rate(num_envs: int, nthread: int, seconds: float, motion=None, task: str = "upright") -> float:
     from tasktokens.envs import HumanoidEnv
+    from tasktokens.envs.tasks import TASKS
 
-    env = HumanoidEnv(num_envs=num_envs, reset_mode="motion", motion=motion, seed=0, nthread=nthread)
+    env = HumanoidEnv(TASKS[task](), num_envs=num_envs, reset_mode="motion", motion=motion, seed=0, nthread=nthread)
     return _torchrl_rate(env, seconds)
 
 
@@ -156,6 +157,28 @@ def run(sizes: tuple[int, ...] = (16, 64, 256), rounds: int = 3, seconds: float 
         med = {k: statistics.median(v) if v else None for k, v in samples.items()}
         rows.append(Row(n, med["raw_batch"], med["raw_rollout"], med["env"], med["made_env"], med["gym"]))
     return rows
+
+
+def task_rates(tasks: tuple[str, ...], num_envs: int, rounds: int, seconds: float,
+               nthread: int | None = None) -> dict[str, float]:
+    """Bare HumanoidEnv steps/s per task (and for "upright", the plain env), alternating rounds."""
+    from tasktokens.envs import MotionLibrary
+
+    nthread = nthread or os.cpu_count() or 1
+    motion = MotionLibrary()
+    names = ("upright", *[t for t in tasks if t != "upright"])
+    samples: dict[str, list[float]] = {t: [] for t in names}
+    for _ in range(rounds):
+        for t in names:
+            samples[t].append(env_rate(num_envs, nthread, seconds, motion, task=t))
+    return {t: statistics.median(v) for t, v in samples.items()}
+
+
+def format_task_table(rates: dict[str, float], num_envs: int) -> str:
+    plain = rates["upright"]
+    lines = [f"| task (N={num_envs}) | steps/s | / plain env (upright) |", "|---|---|---|"]
+    lines += [f"| {t} | {r:,.0f} | {100 * r / plain:.0f}% |" for t, r in rates.items()]
+    return "\n".join(lines)
 
 
 def format_table(rows: list[Row]) -> str:

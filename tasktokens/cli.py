@@ -17,11 +17,43 @@ def _sizes(text: str) -> tuple[int, ...]:
     return sizes
 
 
+def _tasks(text: str) -> tuple[str, ...]:
+    from tasktokens.envs.tasks import TASKS
+
+    names = tuple(t for t in text.split(",") if t)
+    unknown = [t for t in names if t not in TASKS]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown tasks {unknown}; known: {sorted(TASKS)}")
+    return names
+
+
+def _bench_tasks(args: argparse.Namespace) -> None:
+    from tasktokens import bench
+
+    start = time.perf_counter()
+    n = args.sizes[0]
+    table = bench.format_task_table(bench.task_rates(args.tasks, n, args.rounds, args.seconds), n)
+    print(table)
+    if args.results:
+        body = (
+            "## Task overhead (bare HumanoidEnv steps/s with each task, random actions)\n\n"
+            f"Command: `tasktokens bench --tasks {','.join(args.tasks)} --sizes {n} --rounds {args.rounds} "
+            f"--seconds {args.seconds} --results {args.results}`\n\n"
+            f"Machine: {bench.machine()}; medians of {args.rounds} alternating rounds; "
+            f"took {time.perf_counter() - start:.0f} s. Goal, reward, success and observation work of a "
+            "task against the plain env (the upright task).\n\n" + table
+        )
+        bench.write_section(args.results, "task_overhead", body)
+        print(f"wrote {args.results}")
+
+
 def _bench(args: argparse.Namespace) -> None:
     from tasktokens import bench
 
     if args.rounds < 1 or args.seconds <= 0:
         raise SystemExit("--rounds must be >= 1 and --seconds > 0")
+    if args.tasks:
+        return _bench_tasks(args)
     start = time.perf_counter()
     rows = bench.run(args.sizes, rounds=args.rounds, seconds=args.seconds, gym=not args.no_gym)
     table = bench.format_table(rows)
@@ -53,6 +85,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seconds", type=float, default=1.5, help="seconds per measurement")
     p.add_argument("--no-gym", action="store_true", help="skip the GymEnv baseline")
     p.add_argument("--results", default=None, help="write the table into this RESULTS.md")
+    p.add_argument("--tasks", type=_tasks, default=(), help="instead: each task's env rate vs the plain env, "
+                   "at the first of --sizes, e.g. direction,steering,reach")
     p.set_defaults(func=_bench)
     args = parser.parse_args(argv)
     args.func(args)

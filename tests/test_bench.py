@@ -26,3 +26,13 @@ def test_bench_refuses_bad_sizes():
 def test_ratio_uses_the_faster_raw_backend():
     row = bench.Row(64, raw_batch=100.0, raw_rollout=200.0, env=150.0, made_env=140.0, gym=30.0)
     assert row.env_vs_raw == 0.75 and row.made_env_vs_raw == 0.7 and row.env_vs_gym == 5.0
+
+
+def test_task_overhead_table(tmp_path, capsys):
+    results = tmp_path / "RESULTS.md"
+    main(["bench", "--tasks", "direction", "--sizes", "2", "--rounds", "1", "--seconds", "0.05", "--results", str(results)])
+    out = capsys.readouterr().out
+    assert "| upright |" in out and "| direction |" in out
+    assert "task_overhead:begin" in results.read_text()
+    with pytest.raises(SystemExit):
+        main(["bench", "--tasks", "moonwalk"])

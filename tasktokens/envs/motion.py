@@ -120,14 +120,10 @@ def finite_difference_qvel(qpos: np.ndarray, fps: float) -> np.ndarray:
     return torch.cat([lin, ang, hinge], dim=1).numpy()
 
 
-def lowest_foot_point(model: mujoco.MjModel, sim: BatchedSim, ids: np.ndarray) -> np.ndarray:
-    """Height of the lowest corner of the foot boxes of simulations ids, from their kinematics."""
-    geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FOOT_GEOMS])
-    pos = sim.geom_xpos[np.ix_(ids, geoms)]
-    rot = sim.geom_xmat[np.ix_(ids, geoms)].reshape(len(ids), len(geoms), 3, 3)
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
-    corners = np.einsum("nfij,fcj->nfci", rot, signs[None] * model.geom_size[geoms][:, None, :])
-    return (corners[..., 2] + pos[:, :, None, 2]).min(axis=(1, 2))
+def lowest_foot_point(sim: BatchedSim, ids: np.ndarray | slice = slice(None)) -> np.ndarray:
+    """Height of the lowest corner of the foot boxes in simulations ids."""
+    geoms = [mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FOOT_GEOMS]
+    return sim.lowest_box_corner(geoms, ids)
 
 
 class MotionLibrary:
@@ -187,7 +183,7 @@ class MotionLibrary:
         self._qpos = torch.from_numpy(qpos)
         self._qvel = torch.from_numpy(qvel)
         self._body = {k: getattr(bodies, k).clone() for k in ("pos", "quat", "lin_vel", "ang_vel")}
-        self._lowest = torch.from_numpy(lowest_foot_point(self.model, sim, np.arange(len(qpos))))
+        self._lowest = torch.from_numpy(lowest_foot_point(sim))
 
     @property
     def num_clips(self) -> int:

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 _VEL = mujoco.mjtStage.mjSTAGE_VEL.value
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
 
 
 @dataclass
@@ -119,6 +120,14 @@ class BatchedSim:
         bad = np.abs(self.time - expected) > 1e-6
         bad |= ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(self.qvel).all(axis=1)
         return np.union1d(raised, np.flatnonzero(bad))
+
+    def lowest_box_corner(self, geoms: list[int], ids: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Height of the lowest corner of the given box geoms, per simulation in ids."""
+        pos = self.geom_xpos[ids][:, geoms]
+        rot = self.geom_xmat[ids][:, geoms].reshape(len(pos), len(geoms), 3, 3)
+        half = self.model.geom_size[geoms]
+        corner_z = np.einsum("ngj,gcj->ngc", rot[:, :, 2, :], _CORNERS[None] * half[:, None, :])
+        return (corner_z + pos[:, :, None, 2]).min(axis=(1, 2))
 
     def bodies(self) -> BodyState:
         """Kinematics of the tracked bodies: live, read-only torch views (float64)."""

@@ -37,7 +37,7 @@ def test_observation_layout_and_reset_modes(motion):
     env = HumanoidEnv(num_envs=64, reset_mode="motion", motion=motion, seed=0)
     env.reset()
     assert (env.sim.qpos[:, :2] == 0).all()  # episodes start at the origin
-    lowest = lowest_foot_point(env.model, env.sim, np.arange(64))
+    lowest = lowest_foot_point(env.sim)
     assert lowest.min() > -0.005  # mocap poses that sink into the floor are lifted clear of it
 
 

@@ -89,8 +89,7 @@ def _run_segment(env, set_pose, steps):
 def test_direction_success_at_19_and_21_percent_error():
     env = _env(DirectionTask())
     task = env.task
-    task.angle[:] = 0.0
-    task.speed[:] = 1.0
+    task.set_goal(torch.arange(2), 0.0, 1.0)
     dt = env.control_dt
     speeds = np.array([0.81, 0.79])
 
@@ -107,9 +106,8 @@ def test_direction_success_at_19_and_21_percent_error():
 def test_steering_facing_error_44_vs_46_degrees():
     env = _env(SteeringTask())
     task = env.task
-    task.angle[:] = 0.0
-    task.speed[:] = 1.0
-    task.facing[:] = 0.0
+    task.set_goal(torch.arange(2), 0.0, 1.0)
+    task.set_facing(torch.arange(2), 0.0)
     yaw = torch.tensor([math.radians(44), math.radians(46)], dtype=torch.float64)
 
     def walk_turned(env):

@@ -30,6 +30,18 @@ class StepContext:
     qvel: torch.Tensor  # (N, nv) float64
     action: torch.Tensor | None  # the applied action in [-1, 1], (N, nu); None at reset
     episode_step: torch.Tensor  # control steps since each env's episode began, (N,)
+    _turn: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def to_heading_frame(self, vectors: torch.Tensor) -> torch.Tensor:
+        """World-frame vectors (N, ..., 2 or 3) turned into each env's heading frame (yaw removed)."""
+        if self._turn is None:
+            self._turn = (torch.cos(self.heading), torch.sin(self.heading))
+        c, s = self._turn
+        while c.dim() < vectors.dim() - 1:
+            c, s = c.unsqueeze(-1), s.unsqueeze(-1)
+        x, y = vectors[..., 0], vectors[..., 1]
+        turned = (c * x + s * y, c * y - s * x)
+        return torch.stack((*turned, *vectors[..., 2:].unbind(-1)), dim=-1)
 
 
 class Task:

@@ -8,7 +8,6 @@ import torch
 from torchrl.data import Composite, Unbounded
 
 from tasktokens import keys
-from tasktokens.envs.rotations import rotate_z
 from tasktokens.envs.tasks.base import StepContext
 
 TASK_BODY_POS = (keys.TASK, "body_pos")
@@ -22,21 +21,15 @@ def uniform(n: int, low: float, high: float, generator: torch.Generator) -> torc
     return low + (high - low) * torch.rand(n, generator=generator, dtype=torch.float64)
 
 
-def to_heading_frame(vectors: torch.Tensor, ctx: StepContext) -> torch.Tensor:
-    """World-frame vectors (N, ..., 3) turned into each env's heading frame (yaw removed)."""
-    return rotate_z(vectors, -ctx.heading)
-
-
 def head_and_pelvis(ctx: StepContext, head: int) -> torch.Tensor:
     """(N, 6): pelvis and head positions relative to the root's ground point, heading frame.
 
     Egocentric, so the task encoder sees the same numbers wherever the humanoid stands (SPEC
     fix: the reference code fed world-frame positions).
     """
-    root = ctx.bodies.pos[:, 0].clone()
-    root[:, 2] = 0.0
-    rel = ctx.bodies.pos[:, [0, head]] - root.unsqueeze(1)
-    return to_heading_frame(rel, ctx).reshape(-1, 6).float()
+    pos = ctx.bodies.pos[:, [0, head]]
+    rel = torch.cat((pos[..., :2] - pos[:, :1, :2], pos[..., 2:]), dim=-1)
+    return ctx.to_heading_frame(rel).reshape(-1, 6).float()
 
 
 def task_spec(num_envs: int, goal_size: int) -> Composite:

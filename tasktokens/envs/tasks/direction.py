@@ -55,6 +55,7 @@ class DirectionTask(Task):
         n = self.num_envs
         self.tracker = SegmentTracker(n, self.grace_steps)
         self.angle = torch.zeros(n, dtype=torch.float64)  # target direction, world yaw
+        self.direction = torch.zeros(n, 2, dtype=torch.float64)  # the same as a unit vector
         self.speed = torch.zeros(n, dtype=torch.float64)
         self.prev_root = torch.zeros(n, 2, dtype=torch.float64)
         self.speed_error = torch.zeros(n, dtype=torch.float64)
@@ -69,10 +70,16 @@ class DirectionTask(Task):
         n, g = len(ids), self.generator
         fresh = torch.ones(n, dtype=torch.bool) if first else torch.rand(n, generator=g) < UNIFORM_PROB
         turned = wrap_angle(self.angle[ids] + uniform(n, -MAX_TURN, MAX_TURN, g))
-        self.angle[ids] = torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned)
+        angle = torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned)
         nudged = (self.speed[ids] + uniform(n, -SPEED_STEP, SPEED_STEP, g)).clamp(*SPEED_RANGE)
         speed = torch.where(fresh, uniform(n, *SPEED_RANGE, g), nudged)
-        self.speed[ids] = torch.where(torch.rand(n, generator=g) < STOP_PROB, torch.zeros_like(speed), speed)
+        self.set_goal(ids, angle, torch.where(torch.rand(n, generator=g) < STOP_PROB, torch.zeros_like(speed), speed))
+
+    def set_goal(self, ids: torch.Tensor, angle: torch.Tensor, speed: torch.Tensor) -> None:
+        """Give envs ids a new target (world yaw, m/s) and open a new success segment."""
+        self.angle[ids] = torch.as_tensor(angle, dtype=torch.float64)
+        self.direction[ids] = torch.stack((torch.cos(self.angle[ids]), torch.sin(self.angle[ids])), dim=-1)
+        self.speed[ids] = torch.as_tensor(speed, dtype=torch.float64)
         self.tracker.start(ids, SEGMENT_STEPS)
 
     def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
@@ -84,14 +91,11 @@ class DirectionTask(Task):
         self._draw_goals(ids, first=False)
 
     # --------------------------------------------------------- per step
-    def direction(self) -> torch.Tensor:
-        return torch.stack((torch.cos(self.angle), torch.sin(self.angle)), dim=-1)
-
     def reward(self, ctx: StepContext) -> torch.Tensor:
         root = ctx.bodies.pos[:, 0, :2]
         velocity = (root - self.prev_root) / self.dt
         self.prev_root = root.clone()
-        reward, self.speed_error = direction_reward(velocity, self.direction(), self.speed)
+        reward, self.speed_error = direction_reward(velocity, self.direction, self.speed)
         return reward.float()
 
     def success_condition(self, ctx: StepContext) -> torch.Tensor:
@@ -107,8 +111,7 @@ class DirectionTask(Task):
         return success, valid
 
     def goal(self, ctx: StepContext) -> torch.Tensor:
-        relative = self.angle - ctx.heading
-        return torch.stack((torch.cos(relative), torch.sin(relative), self.speed), dim=-1)
+        return torch.cat((ctx.to_heading_frame(self.direction), self.speed.unsqueeze(-1)), dim=-1)
 
     def observe(self, ctx: StepContext) -> dict:
         return {

@@ -13,7 +13,7 @@ from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, to_heading_frame, uniform
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, uniform
 from tasktokens.envs.tasks.segments import SegmentTracker
 
 SEGMENT_STEPS = (90, 119)
@@ -67,7 +67,7 @@ class ReachTask(Task):
 
     def observe(self, ctx: StepContext) -> dict:
         return {
-            keys.TASK_GOAL: to_heading_frame(self.target - ctx.bodies.pos[:, 0], ctx).float(),
+            keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.bodies.pos[:, 0]).float(),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
             keys.TASK_ERROR: self.distance.float().unsqueeze(-1),
         }

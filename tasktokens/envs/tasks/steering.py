@@ -28,6 +28,7 @@ class SteeringTask(DirectionTask):
     def bind(self, env) -> None:
         super().bind(env)
         self.facing = torch.zeros(self.num_envs, dtype=torch.float64)  # target facing, world yaw
+        self.facing_direction = torch.zeros(self.num_envs, 2, dtype=torch.float64)
         self.facing_error = torch.zeros(self.num_envs, dtype=torch.float64)
 
     def _draw_goals(self, ids: torch.Tensor, first: bool) -> None:
@@ -35,7 +36,12 @@ class SteeringTask(DirectionTask):
         n, g = len(ids), self.generator
         fresh = torch.ones(n, dtype=torch.bool) if first else torch.rand(n, generator=g) < UNIFORM_PROB
         turned = wrap_angle(self.facing[ids] + uniform(n, -MAX_TURN, MAX_TURN, g))
-        self.facing[ids] = torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned)
+        self.set_facing(ids, torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned))
+
+    def set_facing(self, ids: torch.Tensor, facing: torch.Tensor) -> None:
+        """Give envs ids a new target facing (world yaw)."""
+        self.facing[ids] = torch.as_tensor(facing, dtype=torch.float64)
+        self.facing_direction[ids] = torch.stack((torch.cos(self.facing[ids]), torch.sin(self.facing[ids])), -1)
 
     def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
         super().reset(env_ids, ctx)
@@ -50,5 +56,4 @@ class SteeringTask(DirectionTask):
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)
 
     def goal(self, ctx: StepContext) -> torch.Tensor:
-        relative = self.facing - ctx.heading
-        return torch.cat((super().goal(ctx), torch.stack((torch.cos(relative), torch.sin(relative)), -1)), -1)
+        return torch.cat((super().goal(ctx), ctx.to_heading_frame(self.facing_direction)), dim=-1)
