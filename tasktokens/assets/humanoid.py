@@ -134,6 +134,11 @@ def _body_xml(body: Body, children: dict[str, list[Body]], indent: int, armature
     return "\n".join(lines)
 
 
+def _tree_order(body: Body, children: dict[str, list[Body]]) -> list[str]:
+    """Body names depth-first, which is the order MuJoCo numbers the bodies in."""
+    return [body.name] + [n for child in children.get(body.name, []) for n in _tree_order(child, children)]
+
+
 def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
     """The humanoid MJCF as text: floor, light, a tracking camera, 15 bodies, 28 position actuators.
 
@@ -150,9 +155,9 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
         for j in b.joints
     )
     sensors = "\n".join(
-        f'    <{kind} name="{b.name}_{kind}" objtype="xbody" objname="{b.name}"/>'
+        f'    <{kind} name="{name}_{kind}" objtype="xbody" objname="{name}"/>'
         for kind in ("framelinvel", "frameangvel")
-        for b in BODIES
+        for name in _tree_order(BODIES[0], children)
     )
     root = _body_xml(BODIES[0], children, 2, armature_factor).replace(
         f'<body name="pelvis" pos="0 0 0">', f'<body name="pelvis" pos="0 0 {STAND_HEIGHT:g}">', 1

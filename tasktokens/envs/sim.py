@@ -21,6 +21,20 @@ _VEL = mujoco.mjtStage.mjSTAGE_VEL.value
 _CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
 
 
+def _tracked_bodies(model: mujoco.MjModel) -> int:
+    """B, checking that sensors 0..2B-1 are the linear then angular velocities of bodies 1..B."""
+    lin, ang = mujoco.mjtSensor.mjSENS_FRAMELINVEL.value, mujoco.mjtSensor.mjSENS_FRAMEANGVEL.value
+    count = int((model.sensor_type == lin).sum())
+    expected = [(lin, b) for b in range(1, count + 1)] + [(ang, b) for b in range(1, count + 1)]
+    found = [(int(model.sensor_type[i]), int(model.sensor_objid[i])) for i in range(min(2 * count, model.nsensor))]
+    if count == 0 or found != expected or model.sensor_adr[2 * count - 1] != 6 * count - 3:
+        raise ValueError(
+            "BatchedSim needs the model's sensors to begin with a framelinvel sensor for each of "
+            "bodies 1..B and then a frameangvel sensor for each (xbody frames)"
+        )
+    return count
+
+
 @dataclass
 class BodyState:
     """World-frame kinematics of tracked bodies, (..., num_bodies, 3 or 4 or 3x3).
@@ -39,9 +53,10 @@ class BatchedSim:
     """The physics backend of HumanoidEnv and the MotionLibrary's forward kinematics.
 
     Arrays are float64 numpy views shared with MuJoCo; `bodies()` returns torch views of them.
-    The model's sensors must be a linear velocity sensor for each of bodies 1..B, then an angular
-    velocity sensor for each (as tasktokens.assets.humanoid writes them): those B bodies are the
-    tracked ones `bodies()` returns. Bodies a task adds after them are read from `xpos`/`xquat`.
+    The model's sensors must start with a linear velocity sensor for each of bodies 1..B, then an
+    angular velocity sensor for each (as tasktokens.assets.humanoid writes them): those B bodies
+    are the tracked ones `bodies()` returns. Bodies a task adds after them are read from
+    `xpos`/`xquat`, and sensors a task adds after them from `sensordata`.
     """
 
     # Simulations start their clock here, not at 0: MuJoCo's reset after an instability sets the
@@ -52,12 +67,7 @@ class BatchedSim:
                  persistent: bool = True) -> None:
         self.model = model
         self.num_sims = num_sims
-        self.num_bodies = model.nsensordata // 6
-        if self.num_bodies == 0 or model.nsensordata % 6:
-            raise ValueError(
-                f"model has {model.nsensordata} sensor values; BatchedSim needs a linear and an "
-                "angular velocity sensor (3 values each) for each tracked body"
-            )
+        self.num_bodies = _tracked_bodies(model)
         nthread = nthread if nthread is not None else min(os.cpu_count() or 1, num_sims)
         self.batch = mujoco.batch.Batch(model, nsim=num_sims, nthread=nthread, persistent=persistent)
         self.qpos = self.batch.bind("qpos")
@@ -73,7 +83,8 @@ class BatchedSim:
         self.xquat = self.batch.bind("xquat")
         self.geom_xpos = self.batch.bind("geom_xpos")
         self.geom_xmat = self.batch.bind("geom_xmat")
-        vel = self.batch.bind("sensordata").reshape(num_sims, 2, self.num_bodies, 3)
+        self.sensordata = self.batch.bind("sensordata")
+        vel = self.sensordata[:, : 6 * self.num_bodies].reshape(num_sims, 2, self.num_bodies, 3)
         tracked = slice(1, 1 + self.num_bodies)
         self._arrays = BodyState(
             pos=self.xpos[:, tracked],

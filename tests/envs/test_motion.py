@@ -81,7 +81,8 @@ def test_body_velocities_match_position_differences(motion):
     a, b = motion.state(torch.full((50,), walk), t - 1 / 30), motion.state(torch.full((50,), walk), t + 1 / 30)
     mid = motion.state(torch.full((50,), walk), t)
     central = (b.body_pos - a.body_pos) * 15
-    assert (central - mid.body_lin_vel).norm(dim=-1).median() < 0.1
+    per_body = (central - mid.body_lin_vel).norm(dim=-1).median(dim=0).values
+    assert per_body.max() < 0.1, per_body  # every body's own velocity, not a neighbour's
 
 
 def test_mirror_is_an_involution_and_reflects_bodies(motion):
