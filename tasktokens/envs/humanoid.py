@@ -35,7 +35,7 @@ from tasktokens.assets.humanoid import (
 from tasktokens.envs.motion import MotionLibrary
 from tasktokens.envs.observations import heading, observation_size, state_observation
 from tasktokens.envs.physics import PhysicsParams
-from tasktokens.envs.rotations import quat_from_yaw, quat_mul, rotate_z
+from tasktokens.envs.rotations import quat_from_yaw, quat_mul, quat_yaw, rotate_z
 from tasktokens.envs.sim import BatchedSim
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.upright import UprightTask
@@ -51,7 +51,8 @@ class HumanoidEnv(EnvBase):
         num_envs: number of simulations; the env's batch_size is [num_envs].
         reset_mode: "stand" (the model's standing pose) or "motion" (a frame of `motion`).
         motion: the MotionLibrary for "motion" resets (default: the shipped core set).
-        random_heading: turn every reset pose by a uniform random yaw.
+        random_heading: turn every reset pose by a uniform random yaw (unless the task wants
+            its episodes to start facing +x).
         frame_skip: physics substeps per control step (4: 30 Hz control at 120 Hz physics).
         fall_height: a body other than the feet below this height (m) is a fall.
         terminate_on_fall: falls end the episode (training); evaluation keeps going, so that a
@@ -194,8 +195,13 @@ class HumanoidEnv(EnvBase):
         else:
             qpos = torch.from_numpy(self._stand_qpos).repeat(count, 1)
             qvel = torch.zeros(count, self.nv_humanoid, dtype=torch.float64)
-        if self.random_heading:
+        if self.task.faces_forward:
+            yaw = -quat_yaw(qpos[:, 3:7])
+        elif self.random_heading:
             yaw = (torch.rand(count, generator=self.rng, dtype=torch.float64) * 2 - 1) * math.pi
+        else:
+            yaw = None
+        if yaw is not None:
             qpos[:, 3:7] = quat_mul(quat_from_yaw(yaw), qpos[:, 3:7])
             qvel[:, :3] = rotate_z(qvel[:, :3], yaw)
         return qpos.numpy(), qvel.numpy()
@@ -246,7 +252,7 @@ class HumanoidEnv(EnvBase):
             reward[failed] = 0.0
         terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1).numpy()
         if self.terminate_on_fall:
-            terminated |= self._fallen()
+            terminated |= self.fallen()
         truncated = np.zeros_like(terminated)
         if self.max_episode_steps is not None:
             truncated = (self.episode_step.numpy() >= self.max_episode_steps)[:, None] & ~terminated
@@ -254,7 +260,8 @@ class HumanoidEnv(EnvBase):
         success = tuple(s.reshape(self.num_envs, 1) for s in success)
         return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 
-    def _fallen(self) -> np.ndarray:
+    def fallen(self) -> np.ndarray:
+        """(N, 1) bool: a body other than the feet is below fall_height."""
         heights = self.sim.body_arrays().pos[:, self._non_foot, 2]
         return (heights < self.fall_height).any(axis=1, keepdims=True)
 

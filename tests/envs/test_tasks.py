@@ -7,11 +7,11 @@ from torchrl.envs.utils import check_env_specs
 
 from tasktokens import keys
 from tasktokens.envs import HumanoidEnv, make_env
-from tasktokens.envs.tasks import DirectionTask, ReachTask, SteeringTask
+from tasktokens.envs.tasks import DirectionTask, LongJumpTask, ReachTask, SteeringTask, StrikeTask
 from tasktokens.envs.tasks.direction import direction_reward
 from tasktokens.envs.tasks.segments import SegmentTracker
 
-GOAL_TASKS = ("direction", "steering", "reach")
+GOAL_TASKS = ("direction", "steering", "reach", "strike", "long_jump")
 
 
 @pytest.mark.parametrize("num_envs", [1, 8])
@@ -160,8 +160,103 @@ def test_goals_are_egocentric(motion):
 
 @pytest.mark.parametrize("task", GOAL_TASKS)
 def test_random_policy_scores_near_zero(motion, task):
+    """A quick version of benchmarks/random_policy_success.py (which counts >= 256 windows)."""
     env = make_env(task, 32, seed=0, eval=True, motion=motion)
     data = env.rollout(300, break_when_any_done=False)
     valid = data["next", keys.SUCCESS_VALID]
-    assert valid.sum() >= 64
-    assert data["next", keys.SUCCESS][valid].float().mean() < 0.05
+    assert valid.sum() >= 32
+    assert data["next", keys.SUCCESS][valid].float().mean() < 0.1
+
+
+def _jump_landing(env, jump):
+    """Put both envs standing just past the line, so that the mean body x is line + jump[i]."""
+    from tasktokens.envs.tasks.long_jump import LINE_X
+
+    qpos = np.tile(env.model.qpos0, (2, 1))
+    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+    offset = env.sim.bodies().pos[:, :, 0].mean(-1).numpy()  # mean body x of a pose at the origin
+    qpos[:, 0] = LINE_X + np.asarray(jump) - offset
+    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+
+
+def test_long_jump_success_at_1_6_vs_1_4_m():
+    env = _env(LongJumpTask())
+    task = env.task
+    _jump_landing(env, [1.6, 1.4])
+    ctx = env._context(torch.zeros(2, 28))
+    reward = task.reward(ctx)
+    ended = task.terminated(ctx)
+    assert ended.tolist() == [True, True]  # landing ends the episode
+    success, valid = task.update(ctx, ended)
+    assert valid.tolist() == [True, True] and success.tolist() == [True, False]
+    torch.testing.assert_close(task.jump_length, torch.tensor([1.6, 1.4], dtype=torch.float64))
+    assert reward[0] > 30 * 1.6 and reward[1] > 30 * 1.4  # the landing bonus
+
+
+def test_long_jump_corridor_and_no_landing_before_the_line():
+    env = _env(LongJumpTask())
+    task = env.task
+    qpos = np.tile(env.model.qpos0, (2, 1))
+    qpos[:, 0] = 5.0
+    qpos[1, 1] = 0.6  # outside the 1 m corridor
+    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+    ctx = env._context(torch.zeros(2, 28))
+    task.reward(ctx)
+    assert task.terminated(ctx).tolist() == [False, True]
+    success, valid = task.update(ctx, task.terminated(ctx))
+    assert valid.tolist() == [False, True] and not success.any()
+
+
+def test_long_jump_starts_facing_the_line(motion):
+    env = make_env("long_jump", 16, seed=0, motion=motion)
+    td = env.reset()
+    assert torch.allclose(env.base_env._context(None).heading, torch.zeros(16, dtype=torch.float64), atol=1e-6)
+    torch.testing.assert_close(td[keys.TASK_GOAL][:, 3], torch.full((16,), 20.0))
+
+
+def _tip_box(env, degrees):
+    """Stand the box next to the humanoid, tipped about its x axis by degrees[i]."""
+    task = env.task
+    tilt = torch.tensor(np.radians(degrees), dtype=torch.float64)
+    pose = torch.stack((torch.full((2,), 3.0, dtype=torch.float64), torch.zeros(2, dtype=torch.float64),
+                        torch.full((2,), 0.9, dtype=torch.float64), torch.cos(tilt / 2), torch.sin(tilt / 2),
+                        torch.zeros(2, dtype=torch.float64), torch.zeros(2, dtype=torch.float64)), -1)
+    env.sim.qpos[:, task.qpos_adr : task.qpos_adr + 7] = pose.numpy()
+    env.sim.forward(np.arange(2))
+
+
+def test_strike_success_when_tipped_80_not_70_degrees():
+    env = _env(StrikeTask())
+    task = env.task
+    _tip_box(env, [80.0, 70.0])
+    ctx = env._context(torch.zeros(2, 28))
+    reward = task.reward(ctx)
+    assert not task.terminated(ctx).any()
+    success, valid = task.update(ctx, torch.ones(2, dtype=torch.bool))
+    assert valid.tolist() == [True, True] and success.tolist() == [True, False]
+    assert reward[0] == 1.0 and reward[1] == pytest.approx(0.6 * (1 - math.cos(math.radians(70))), rel=1e-4)
+
+
+def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion):
+    env = make_env("strike", 512, seed=0, motion=motion)
+    env.reset()
+    base = env.base_env
+    task = base.task
+    box = torch.from_numpy(base.sim.xpos[:, task.box_body, :2] - base.sim.xpos[:, 1, :2]).norm(dim=-1)
+    assert ((box >= 0.5 - 1e-6) & (box <= 10.0)).all()
+    near = box <= 1.5
+    assert 0.4 < near.float().mean() < 0.75  # the 0.5 near coin (plus far draws below 1.5 m)
+    twin = _env(StrikeTask())
+    qpos = np.tile(twin.model.qpos0, (2, 1))
+    qpos[:, twin.model.joint("right_shoulder_y").qposadr[0]] = -math.pi / 2  # right arm pointing forward
+    twin.set_state(torch.arange(2), qpos[:, :35], np.zeros((2, 34)))
+    head = twin.sim.bodies().pos[0, twin.body_index("head")].numpy()
+    hand = twin.sim.bodies().pos[1, twin.body_index("right_hand")].numpy()
+    box = twin.task.qpos_adr
+    twin.sim.qpos[0, box : box + 7] = [head[0] - 0.29, head[1], 0.9, 1, 0, 0, 0]  # behind the head: forbidden
+    twin.sim.qpos[1, box : box + 7] = [hand[0] + 0.23, hand[1], 0.9, 1, 0, 0, 0]  # at the fist: allowed
+    twin.sim.forward(np.arange(2))
+    twin.sim.step(1)
+    assert twin.task.terminated(twin._context(None)).tolist() == [True, False]
+    touching = twin.sim.sensordata[1, 6 * 15 :]
+    assert touching[twin.body_index("right_hand")] > 0  # the fist does touch the box

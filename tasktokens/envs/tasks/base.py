@@ -51,6 +51,7 @@ class Task:
     """
 
     name = "none"
+    faces_forward = False  # episodes start facing +x (the env's random heading is not applied)
 
     def edit_scene(self, spec: mujoco.MjSpec) -> None:
         """Add task bodies (boxes, markers) to the humanoid's scene before it is compiled."""

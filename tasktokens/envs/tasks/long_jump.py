@@ -1,0 +1,98 @@
+"""Long Jump: run 20 m down a 1 m corridor and jump as far as possible past the take-off line.
+
+The humanoid starts at the origin facing +x; the line is at x = 20 m and the goal point at x = 30 m
+(a marker geom shows the line; the corridor is a termination rule, |root y| <= 0.5 m). Goal (4):
+goal - root in the heading frame (3) and line x - root x (1).
+
+Reward: progress toward the goal over the step (clamped to [0, 1] m) + 0.01 root x velocity +
+0.1 root height once a foot is past the line + 30 x jump length at landing. Landing is the first
+step with a foot past the line while a foot touches the floor; the jump length is then the mean x
+of all bodies minus the line's x. The episode ends at landing, on leaving the corridor, or on a
+fall. Success (one window per episode): the jump is longer than 1.5 m.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import torch
+from torchrl.data import Composite
+
+from tasktokens import keys
+from tasktokens.assets.humanoid import FOOT_BODIES, FOOT_GEOMS
+from tasktokens.envs.tasks.base import StepContext, Task
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+
+LINE_X = 20.0
+GOAL_X = 30.0
+CORRIDOR_HALF_WIDTH = 0.5
+CONTACT_HEIGHT = 0.01  # a foot box corner this close to the floor touches it
+SUCCESS_LENGTH = 1.5
+
+
+class LongJumpTask(Task):
+    name = "long_jump"
+    faces_forward = True
+
+    def edit_scene(self, spec: mujoco.MjSpec) -> None:
+        """A visual take-off line and corridor edges (no collisions)."""
+        marks = (("take_off_line", [LINE_X, 0, 0.002], [0.03, CORRIDOR_HALF_WIDTH, 0.002], [0.9, 0.1, 0.1, 1]),
+                 ("corridor_left", [LINE_X / 2, CORRIDOR_HALF_WIDTH, 0.002], [LINE_X / 2 + 5, 0.01, 0.002], [1, 1, 1, 1]),
+                 ("corridor_right", [LINE_X / 2, -CORRIDOR_HALF_WIDTH, 0.002], [LINE_X / 2 + 5, 0.01, 0.002], [1, 1, 1, 1]))
+        for name, pos, size, rgba in marks:
+            spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size, rgba=rgba,
+                                    contype=0, conaffinity=0)
+
+    def bind(self, env) -> None:
+        super().bind(env)
+        n = self.num_envs
+        self.head = env.body_index("head")
+        self.feet = [env.body_index(b) for b in FOOT_BODIES]
+        self.foot_geoms = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FOOT_GEOMS]
+        self.sim = env.sim
+        self.dt = env.control_dt
+        self.prev_distance = torch.zeros(n, dtype=torch.float64)
+        self.jump_length = torch.zeros(n, dtype=torch.float64)
+        self.landed = torch.zeros(n, dtype=torch.bool)
+        self.left_corridor = torch.zeros(n, dtype=torch.bool)
+
+    def observation_spec(self) -> Composite:
+        return task_spec(self.num_envs, 4)
+
+    def _distance(self, ctx: StepContext) -> torch.Tensor:
+        root = ctx.bodies.pos[:, 0]
+        return torch.stack((GOAL_X - root[:, 0], -root[:, 1]), -1).norm(dim=-1)
+
+    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+        self.prev_distance[env_ids] = self._distance(ctx)[env_ids]
+        self.jump_length[env_ids] = 0.0
+        self.landed[env_ids] = False
+
+    def reward(self, ctx: StepContext) -> torch.Tensor:
+        pos = ctx.bodies.pos
+        distance = self._distance(ctx)
+        progress = (self.prev_distance - distance).clamp(0.0, 1.0)
+        self.prev_distance = distance
+        past_line = (pos[:, self.feet, 0] > LINE_X).any(-1)
+        touching = torch.from_numpy(self.sim.lowest_box_corner(self.foot_geoms) < CONTACT_HEIGHT)
+        landing = past_line & touching & ~self.landed
+        self.jump_length = torch.where(landing, pos[:, :, 0].mean(-1) - LINE_X, self.jump_length)
+        self.landed |= landing
+        self.left_corridor = pos[:, 0, 1].abs() > CORRIDOR_HALF_WIDTH
+        reward = progress + 0.01 * ctx.bodies.lin_vel[:, 0, 0] + 0.1 * pos[:, 0, 2] * past_line
+        return (reward + 30.0 * self.jump_length * landing).float()
+
+    def terminated(self, ctx: StepContext) -> torch.Tensor:
+        return self.landed | self.left_corridor
+
+    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return ended & self.landed & (self.jump_length > SUCCESS_LENGTH), ended
+
+    def observe(self, ctx: StepContext) -> dict:
+        root = ctx.bodies.pos[:, 0]
+        to_goal = torch.stack((GOAL_X - root[:, 0], -root[:, 1], -root[:, 2]), -1)
+        goal = torch.cat((ctx.to_heading_frame(to_goal), (LINE_X - root[:, 0]).unsqueeze(-1)), -1)
+        return {
+            keys.TASK_GOAL: goal.float(),
+            TASK_BODY_POS: head_and_pelvis(ctx, self.head),
+            keys.TASK_ERROR: self.jump_length.float().unsqueeze(-1),
+        }
