@@ -82,6 +82,14 @@ class Task:
         """(N,) bool: task-specific termination (falls are the env's)."""
         return torch.zeros(self.num_envs, dtype=torch.bool)
 
+    def markers(self, env_id: int) -> list:
+        """Targets to draw when rendering env env_id: tasktokens.envs.render marker tuples."""
+        return []
+
+    def focus(self, env_id: int) -> list:
+        """World points (besides the humanoid) a rendering camera should keep in view."""
+        return []
+
     def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """After the step's reward: book success, move the goal schedule on.
 

@@ -110,6 +110,13 @@ class DirectionTask(Task):
             self._on_goal_change(change)
         return success, valid
 
+    def markers(self, env_id: int) -> list:
+        from tasktokens.envs.render import arrow
+
+        start = self.env.sim.xpos[env_id, 1] * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.05]
+        direction = [*self.direction[env_id].tolist(), 0.0]
+        return [arrow(start, direction, 0.3 * float(self.speed[env_id]), (0.1, 0.9, 0.2, 1))]
+
     def goal(self, ctx: StepContext) -> torch.Tensor:
         return torch.cat((ctx.to_heading_frame(self.direction), self.speed.unsqueeze(-1)), dim=-1)
 

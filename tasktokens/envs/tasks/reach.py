@@ -65,6 +65,14 @@ class ReachTask(Task):
             self._draw_targets(change, ctx)
         return success, valid
 
+    def markers(self, env_id: int) -> list:
+        from tasktokens.envs.render import sphere
+
+        return [sphere(self.target[env_id].numpy(), 0.06, (1.0, 0.1, 0.1, 1))]
+
+    def focus(self, env_id: int) -> list:
+        return [self.target[env_id].numpy()]
+
     def observe(self, ctx: StepContext) -> dict:
         return {
             keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.bodies.pos[:, 0]).float(),

@@ -55,5 +55,12 @@ class SteeringTask(DirectionTask):
     def success_condition(self, ctx: StepContext) -> torch.Tensor:
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)
 
+    def markers(self, env_id: int) -> list:
+        from tasktokens.envs.render import arrow
+
+        start = self.env.sim.xpos[env_id, 1] + [0.0, 0.0, 0.6]
+        facing = arrow(start, [*self.facing_direction[env_id].tolist(), 0.0], 0.8, (1.0, 0.6, 0.0, 1))
+        return [*super().markers(env_id), facing]
+
     def goal(self, ctx: StepContext) -> torch.Tensor:
         return torch.cat((super().goal(ctx), ctx.to_heading_frame(self.facing_direction)), dim=-1)

@@ -70,6 +70,9 @@ class StrikeTask(Task):
     def observation_spec(self) -> Composite:
         return task_spec(self.num_envs, 15)
 
+    def focus(self, env_id: int) -> list:
+        return [self.sim.xpos[env_id, self.box_body]]
+
     def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
         n, g = len(env_ids), self.generator
         near = torch.rand(n, generator=g) < NEAR_PROB

@@ -1,0 +1,47 @@
+"""Render a short random-action rollout of every task, targets drawn as markers.
+
+    MUJOCO_GL=egl python examples/render_tasks.py --out docs/images --steps 60
+
+Writes <task>.png (the last frame) and, with imageio installed (pip install -e ".[video]"),
+<task>.mp4 for each task.
+"""
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from tasktokens.envs import make_env  # noqa: E402
+from tasktokens.envs.render import render_rollout  # noqa: E402
+from tasktokens.envs.tasks import TASKS  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/images"))
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--tasks", default=",".join(t for t in TASKS if t != "upright"))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for task in args.tasks.split(","):
+        env = make_env(task, 1, seed=args.seed, eval=True).base_env
+        frames = render_rollout(env, args.steps)
+        try:
+            import imageio.v3 as iio
+
+            iio.imwrite(args.out / f"{task}.png", frames[-1])
+            try:
+                iio.imwrite(args.out / f"{task}.mp4", frames, fps=30)
+            except Exception as e:  # no ffmpeg plugin: frames only
+                print(f"{task}: no MP4 ({e})")
+        except ImportError:
+            from PIL import Image
+
+            Image.fromarray(frames[-1]).save(args.out / f"{task}.png")
+        print(f"{task}: {len(frames)} frames -> {args.out / task}.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,74 @@
+"""Headless rendering of HumanoidEnv rollouts, with each task's targets drawn as markers.
+
+Needs an OpenGL backend: set MUJOCO_GL=egl (GPU or Mesa) or osmesa before importing mujoco.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+import torch
+
+from tasktokens import keys
+from tasktokens.envs.humanoid import HumanoidEnv
+
+Marker = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # type, size(3), pos(3), mat(9), rgba(4)
+
+
+def arrow(start: np.ndarray, direction: np.ndarray, length: float, rgba: tuple) -> Marker:
+    """An arrow marker from `start` along `direction` (3-vectors)."""
+    quat, mat = np.zeros(4), np.zeros(9)
+    mujoco.mju_quatZ2Vec(quat, np.asarray(direction, dtype=np.float64))
+    mujoco.mju_quat2Mat(mat, quat)
+    size = np.array([0.03, 0.03, max(length, 0.05)])
+    return mujoco.mjtGeom.mjGEOM_ARROW.value, size, np.asarray(start, float), mat, np.asarray(rgba, float)
+
+
+def sphere(pos: np.ndarray, radius: float, rgba: tuple) -> Marker:
+    return (mujoco.mjtGeom.mjGEOM_SPHERE.value, np.array([radius] * 3), np.asarray(pos, float),
+            np.eye(3).flatten(), np.asarray(rgba, float))
+
+
+def render_rollout(env: HumanoidEnv, steps: int, policy: Callable[[torch.Tensor], torch.Tensor] | None = None,
+                   env_id: int = 0, width: int = 480, height: int = 360) -> list[np.ndarray]:
+    """Frames (H, W, 3) uint8 of env `env_id` over `steps` control steps (random actions by default).
+
+    The camera follows the humanoid and keeps the task's focus points (a box, a target) in view.
+    """
+    renderer = mujoco.Renderer(env.model, height, width)
+    frames = []
+    td = env.reset()
+    try:
+        for _ in range(steps):
+            frames.append(_frame(env, renderer, env_id))
+            action = policy(td) if policy is not None else env.action_spec.rand()
+            _, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
+        frames.append(_frame(env, renderer, env_id))
+    finally:
+        renderer.close()
+    return frames
+
+
+def _camera(env: HumanoidEnv, env_id: int) -> mujoco.MjvCamera:
+    points = np.array([env.sim.xpos[env_id, 1], *env.task.focus(env_id)])
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = points.mean(axis=0)
+    camera.distance = 3.5 + 1.2 * float(np.ptp(points[:, :2], axis=0).max())
+    camera.azimuth, camera.elevation = 120.0, -20.0
+    return camera
+
+
+def _frame(env: HumanoidEnv, renderer: mujoco.Renderer, env_id: int) -> np.ndarray:
+    data = env.sim.batch.get_data(env_id)
+    mujoco.mj_forward(env.model, data)
+    renderer.update_scene(data, camera=_camera(env, env_id))
+    scene = renderer.scene
+    for geom_type, size, pos, mat, rgba in env.task.markers(env_id):
+        if scene.ngeom >= scene.maxgeom:
+            break
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], geom_type, size, pos, mat, rgba)
+        scene.ngeom += 1
+    return renderer.render().copy()
