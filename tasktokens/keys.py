@@ -32,6 +32,9 @@ SUCCESS = "success"  # a success window closed at this step, and succeeded...
 SUCCESS_VALID = "success_valid"  # ...where this is True (no window closed elsewhere)
 TASK_ERROR = "task_error"  # the task's continuous error (speed error, hand distance, ...)
 
+# Prior tokens' raw inputs (sparse future targets, text); the layout is in envs/priors.py.
+PRIOR = "prior"
+
 # Transforms that make_env adds.
 EPISODE_REWARD = "episode_reward"
 STEP_COUNT = "step_count"

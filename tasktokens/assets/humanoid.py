@@ -164,7 +164,7 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
     )
     return f"""<mujoco model="tasktokens_humanoid">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP:.10f}" integrator="implicitfast"/>
+  <option timestep="{TIMESTEP!r}" integrator="implicitfast"/>
   <visual><global offwidth="640" offheight="480"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1=".25 .3 .35" rgb2=".35 .4 .45" width="512" height="512"/>

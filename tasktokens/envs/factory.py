@@ -15,7 +15,7 @@ EVAL_EPISODE_STEPS = 300
 
 def make_env(task: str | Task = "upright", num_envs: int = 1, *, seed: int | None = None,
              device: str | torch.device = "cpu", eval: bool = False, max_episode_steps: int | None = None,
-             reset_mode: str = "motion", motion: MotionLibrary | None = None,
+             priors: str = "none", reset_mode: str = "motion", motion: MotionLibrary | None = None,
              **env_kwargs) -> TransformedEnv:
     """A HumanoidEnv for `task`, with StepCounter (step_count) and RewardSum (episode_reward).
 
@@ -29,6 +29,7 @@ def make_env(task: str | Task = "upright", num_envs: int = 1, *, seed: int | Non
         eval: the paper's evaluation setting: 300-step episodes and no termination on falls
             (a fall then fails the success windows); training uses 1000-step episodes.
         max_episode_steps: overrides the episode length (30 Hz steps).
+        priors: "none", "jc", "text" or "jc+text": which prior tokens' raw inputs the env emits.
         reset_mode: "motion" (reference-state init from the MotionLibrary) or "stand".
         env_kwargs: passed to HumanoidEnv (random_heading, fall_height, nthread, ...).
     """
@@ -40,5 +41,5 @@ def make_env(task: str | Task = "upright", num_envs: int = 1, *, seed: int | Non
         max_episode_steps = EVAL_EPISODE_STEPS if eval else TRAIN_EPISODE_STEPS
     env_kwargs.setdefault("terminate_on_fall", not eval)
     env = HumanoidEnv(task, num_envs, reset_mode=reset_mode, motion=motion, seed=seed, device=device,
-                      max_episode_steps=max_episode_steps, **env_kwargs)
+                      max_episode_steps=max_episode_steps, priors=priors, **env_kwargs)
     return TransformedEnv(env, Compose(StepCounter(), RewardSum()))

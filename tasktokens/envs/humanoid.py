@@ -35,6 +35,7 @@ from tasktokens.assets.humanoid import (
 from tasktokens.envs.motion import MotionLibrary
 from tasktokens.envs.observations import heading, observation_size, state_observation
 from tasktokens.envs.physics import PhysicsParams
+from tasktokens.envs.priors import PRIOR_MODES, Priors, prior_spec
 from tasktokens.envs.rotations import quat_from_yaw, quat_mul, quat_yaw, rotate_z
 from tasktokens.envs.sim import BatchedSim
 from tasktokens.envs.tasks.base import StepContext, Task
@@ -58,6 +59,8 @@ class HumanoidEnv(EnvBase):
         terminate_on_fall: falls end the episode (training); evaluation keeps going, so that a
             fall fails the task's success windows instead.
         max_episode_steps: episodes are truncated after this many control steps (None: never).
+        priors: the prior tokens' raw inputs to emit under ("prior", ...): "none", "jc" (the
+            task's hand-made joint targets), "text" (its text prompt) or "jc+text"; see priors.py.
         nthread: physics threads (default: one per core, at most num_envs).
         seed: seed of the env's generator (resets, tasks and perturbation transforms draw from it).
         device: where the output tensors live; physics always runs on the CPU.
@@ -70,7 +73,7 @@ class HumanoidEnv(EnvBase):
     def __init__(self, task: Task | None = None, num_envs: int = 1, *, reset_mode: str = "stand",
                  motion: MotionLibrary | None = None, random_heading: bool = True,
                  frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
-                 max_episode_steps: int | None = None, nthread: int | None = None,
+                 max_episode_steps: int | None = None, priors: str = "none", nthread: int | None = None,
                  seed: int | None = None, device: str | torch.device = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
@@ -80,6 +83,8 @@ class HumanoidEnv(EnvBase):
             raise ValueError(f"reset_mode must be one of {RESET_MODES}, got {reset_mode!r}")
         if not (math.isfinite(fall_height) and fall_height >= 0):
             raise ValueError(f"fall_height must be a finite height >= 0 m, got {fall_height!r}")
+        if priors not in PRIOR_MODES:
+            raise ValueError(f"priors must be one of {PRIOR_MODES}, got {priors!r}")
         if max_episode_steps is not None and (not isinstance(max_episode_steps, int) or max_episode_steps < 1):
             raise ValueError(f"max_episode_steps must be a positive int or None, got {max_episode_steps!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
@@ -116,6 +121,7 @@ class HumanoidEnv(EnvBase):
         self._pool_next = 0
         self._physics_cache: tuple[int, TensorDictBase | None] = (-1, None)
         self.task.bind(self)
+        self.priors = None if priors == "none" else Priors(self, priors)
         self._make_specs()
 
     def _humanoid_sizes(self) -> tuple[int, int]:
@@ -153,6 +159,8 @@ class HumanoidEnv(EnvBase):
             shape=shape, device=self.device,
         )
         obs.update(self.task.observation_spec())
+        if self.priors is not None:
+            obs.update(prior_spec(n))
         self.observation_spec = obs
         self.action_spec = Bounded(low=-1.0, high=1.0, shape=(n, self.model.nu), device=self.device)
         self.reward_spec = Unbounded((n, 1), device=self.device)
@@ -287,6 +295,9 @@ class HumanoidEnv(EnvBase):
             out.set(keys.REWARD, reward)
         for key, value in self.task.observe(ctx).items():
             out.set(key, value)
+        if self.priors is not None:
+            for key, value in self.priors(ctx).items():
+                out.set(key, value)
         return out.to(self.device) if self.device != torch.device("cpu") else out
 
     def _physics_entries(self) -> TensorDictBase:

@@ -59,7 +59,8 @@ class _Clip:
     labels: list[str]
 
 
-def _swap_sides(text: str) -> str:
+def swap_sides(text: str) -> str:
+    """The mirror image of a name or description: left <-> right."""
     return text.replace("left", "\0").replace("right", "left").replace("\0", "right")
 
 
@@ -75,7 +76,7 @@ def mirror_qpos(qpos: np.ndarray, joint_names: Sequence[str]) -> np.ndarray:
     out[:, 6] *= -1.0
     index = {name: i for i, name in enumerate(joint_names)}
     for i, name in enumerate(joint_names):
-        partner = index[_swap_sides(name)]
+        partner = index[swap_sides(name)]
         sign = -1.0 if name.endswith(("_x", "_z")) else 1.0
         out[:, 7 + i] = sign * qpos[:, 7 + partner]
     return out
@@ -162,7 +163,7 @@ class MotionLibrary:
             loaded.append(_Clip(name, qpos, loop, list(labels[name])))
             if mirror:
                 loaded.append(_Clip(name + MIRROR_SUFFIX, mirror_qpos(qpos, self.joint_names), loop,
-                                    [_swap_sides(t) for t in labels[name]]))
+                                    [swap_sides(t) for t in labels[name]]))
         self._build([
             _Clip(c.name, unroll_loop(c.qpos, loop_duration, self.fps) if c.loop else c.qpos, c.loop, c.labels)
             for c in loaded

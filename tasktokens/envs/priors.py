@@ -1,0 +1,289 @@
+"""Prior tokens' raw inputs: sparse future targets (joint conditioning, J.C.) and text.
+
+The sparse-target structure is the BFM's conditioning input (SPEC section 2); the same encoder
+serves pretraining (targets from the MotionLibrary's future frames) and the hand-made priors of the
+tasks (targets from their goals). Per env there are NUM_TARGETS target tokens: the near future
+t+1..t+10 steps and one far target. Each token has, for each conditionable body, a translation slot
+and a rotation slot, plus a root entry whose slots are the root velocity and heading, each slot
+with a visibility bit, and the token's time offset. Everything is in the current heading frame:
+
+    per body (6 x 18): target - current body position (3), target - current root position (3),
+                       current^-1 * target rotation (tan-norm 6), heading-frame target rotation (6)
+    root entry (5):    target root velocity (3), target heading relative to the current one (cos, sin)
+    time (1):          seconds ahead
+
+Features of hidden slots are zero. Keys (TensorDict, batch dims first):
+("prior", "targets") (N, 11, 114) float, ("prior", "target_slots") (N, 11, 14) bool,
+("prior", "target_mask") (N, 11) bool (token visible); ("prior", "text") (N, 384) float and
+("prior", "text_mask") (N, 1) bool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torchrl.data import Binary, Composite, Unbounded
+
+from tasktokens import keys
+from tasktokens.envs.rotations import quat_to_matrix
+from tasktokens.envs.tasks.base import StepContext
+
+CONDITIONABLE_BODIES = ("pelvis", "head", "right_hand", "left_hand", "right_foot", "left_foot")
+NEAR_STEPS = 10
+NUM_TARGETS = NEAR_STEPS + 1
+ENTRIES = len(CONDITIONABLE_BODIES) + 1  # bodies, then the root velocity/heading entry
+BODY_FEATURES = 18
+TARGET_FEATURES = len(CONDITIONABLE_BODIES) * BODY_FEATURES + 5 + 1
+TEXT_FEATURES = 384  # all-MiniLM-L6-v2 sentence embeddings
+PELVIS, HEAD, RIGHT_HAND = 0, 1, 2
+ROOT = ENTRIES - 1
+TRANSLATION, ROTATION = 0, 1
+
+PRIOR = keys.PRIOR
+TARGETS = (PRIOR, "targets")
+TARGET_SLOTS = (PRIOR, "target_slots")
+TARGET_MASK = (PRIOR, "target_mask")
+TEXT = (PRIOR, "text")
+TEXT_MASK = (PRIOR, "text_mask")
+
+
+@dataclass
+class TargetFrames:
+    """Future targets in the world frame, per env (N) and target token (T); see the module doc."""
+
+    pos: torch.Tensor  # (N, T, bodies, 3)
+    rot: torch.Tensor  # (N, T, bodies, 3, 3)
+    root_vel: torch.Tensor  # (N, T, 3)
+    root_yaw: torch.Tensor  # (N, T)
+    slots: torch.Tensor  # (N, T, ENTRIES, 2) bool: [translation, rotation] visible per entry
+    visible: torch.Tensor  # (N, T) bool
+    time: torch.Tensor  # (N, T) seconds ahead
+
+    @staticmethod
+    def hidden(n: int, dtype=torch.float64) -> "TargetFrames":
+        """Every token hidden (the frames a task with no J.C. prior gives)."""
+        b = len(CONDITIONABLE_BODIES)
+        eye = torch.eye(3, dtype=dtype).expand(n, NUM_TARGETS, b, 3, 3).clone()
+        return TargetFrames(
+            pos=torch.zeros(n, NUM_TARGETS, b, 3, dtype=dtype), rot=eye,
+            root_vel=torch.zeros(n, NUM_TARGETS, 3, dtype=dtype), root_yaw=torch.zeros(n, NUM_TARGETS, dtype=dtype),
+            slots=torch.zeros(n, NUM_TARGETS, ENTRIES, 2, dtype=torch.bool),
+            visible=torch.zeros(n, NUM_TARGETS, dtype=torch.bool),
+            time=default_times(n, dtype),
+        )
+
+
+def default_times(n: int, dtype=torch.float64, dt: float = 1 / 30, far: float = 1.0) -> torch.Tensor:
+    """Time offsets of the tokens: (1..10) * dt, then the far target at `far` seconds."""
+    near = torch.arange(1, NEAR_STEPS + 1, dtype=dtype) * dt
+    return torch.cat((near, torch.tensor([far], dtype=dtype))).expand(n, NUM_TARGETS).clone()
+
+
+def prior_spec(num_envs: int) -> Composite:
+    n = num_envs
+    return Composite(
+        {
+            PRIOR: Composite(
+                targets=Unbounded((n, NUM_TARGETS, TARGET_FEATURES)),
+                target_slots=Binary(n=ENTRIES * 2, shape=(n, NUM_TARGETS, ENTRIES * 2), dtype=torch.bool),
+                target_mask=Binary(n=NUM_TARGETS, shape=(n, NUM_TARGETS), dtype=torch.bool),
+                text=Unbounded((n, TEXT_FEATURES)),
+                text_mask=Binary(n=1, shape=(n, 1), dtype=torch.bool),
+                shape=(n,),
+            )
+        },
+        shape=(n,),
+    )
+
+
+def _tan_norm(rot: torch.Tensor) -> torch.Tensor:
+    return torch.cat((rot[..., :, 0], rot[..., :, 2]), dim=-1)
+
+
+def encode_targets(frames: TargetFrames, ctx: StepContext, bodies: list[int]) -> dict:
+    """The ("prior", ...) target entries from world-frame frames and the current state.
+
+    `bodies` are the indices of CONDITIONABLE_BODIES in the env's body tensors.
+    """
+    cur_pos = ctx.bodies.pos[:, bodies].unsqueeze(1)  # (N, 1, B, 3)
+    cur_rot = quat_to_matrix(ctx.bodies.quat[:, bodies]).unsqueeze(1)
+    root = ctx.bodies.pos[:, :1].unsqueeze(1)  # (N, 1, 1, 3)
+    inv_heading = yaw_matrix(-ctx.heading).view(-1, 1, 1, 3, 3)  # world -> heading frame
+    n, t = frames.pos.shape[:2]
+    rel_body = ctx.to_heading_frame((frames.pos - cur_pos).reshape(n, -1, 3)).view(n, t, -1, 3)
+    rel_root = ctx.to_heading_frame((frames.pos - root).reshape(n, -1, 3)).view(n, t, -1, 3)
+    rot_rel = _tan_norm(cur_rot.transpose(-1, -2) @ frames.rot)
+    rot_heading = _tan_norm(inv_heading @ frames.rot)
+    slots = frames.slots
+    translation = torch.cat((rel_body, rel_root), -1) * slots[:, :, :ROOT, TRANSLATION, None]
+    rotation = torch.cat((rot_rel, rot_heading), -1) * slots[:, :, :ROOT, ROTATION, None]
+    velocity = ctx.to_heading_frame(frames.root_vel) * slots[:, :, ROOT, TRANSLATION, None]
+    yaw = frames.root_yaw - ctx.heading.unsqueeze(-1)
+    heading = torch.stack((torch.cos(yaw), torch.sin(yaw)), -1) * slots[:, :, ROOT, ROTATION, None]
+    features = torch.cat(
+        (torch.cat((translation, rotation), -1).reshape(n, t, -1), velocity, heading, frames.time.unsqueeze(-1)), -1
+    )
+    visible = frames.visible
+    return {
+        TARGETS: (features * visible.unsqueeze(-1)).float(),
+        TARGET_SLOTS: (slots & visible[..., None, None]).reshape(n, t, -1),
+        TARGET_MASK: visible,
+    }
+
+
+def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) of upright frames turned by yaw."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    zero, one = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack((torch.stack((c, -s, zero), -1), torch.stack((s, c, zero), -1),
+                        torch.stack((zero, zero, one), -1)), -2)
+
+
+def walking_frames(ctx: StepContext, direction: torch.Tensor, speed: torch.Tensor, facing: torch.Tensor,
+                   dt: float, heights: dict[int, float]) -> TargetFrames:
+    """Targets of an upright walk: every body's xy moves from the root's along `direction` (N, 2) at
+    `speed` (N,), facing `facing` (N,) yaw, at the given heights per body slot; all slots hidden,
+    for the caller to open."""
+    n = len(speed)
+    frames = TargetFrames.hidden(n)
+    frames.time = default_times(n, dt=dt)
+    shift = direction.unsqueeze(1) * (speed.unsqueeze(-1) * frames.time).unsqueeze(-1)  # (N, T, 2)
+    root_xy = ctx.bodies.pos[:, 0, :2].unsqueeze(1)
+    for slot, height in heights.items():
+        frames.pos[:, :, slot, :2] = root_xy + shift
+        frames.pos[:, :, slot, 2] = height
+    frames.rot[:] = yaw_matrix(facing).view(n, 1, 1, 3, 3)
+    frames.root_vel[..., :2] = (direction * speed.unsqueeze(-1)).unsqueeze(1)
+    frames.root_yaw[:] = facing.unsqueeze(-1)
+    return frames
+
+
+def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
+    """When the far Reach target is due: max(steps_to_reach - 10, 3) steps ahead (reference rule)."""
+    return (steps_to_reach - NEAR_STEPS).clamp_min(3).double() * dt
+
+# Mean pelvis and head heights of our humanoid over the walk clip (tests/envs/test_priors.py).
+PELVIS_WALK_HEIGHT = 0.86
+HEAD_WALK_HEIGHT = 1.32
+STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
+STRIKE_NEAR = 2.0  # m: closer than this the Strike prior switches to the kick prompt
+
+
+@dataclass
+class Prior:
+    """What a task's hand-made prior gives: target frames, and optionally a prompt shown where
+    prompt_on (N,) is True (a finite-state machine's text phase)."""
+
+    frames: TargetFrames
+    prompt: str | None = None
+    prompt_on: torch.Tensor | None = None
+
+
+def direction_prior(task, ctx: StepContext) -> Prior:
+    """The pelvis walks along the target direction at the target speed: near token t+10 (pelvis
+    translation and rotation, root velocity) and the far token at t+1 s (pelvis translation)."""
+    frames = walking_frames(ctx, task.direction, task.speed, task.angle, task.dt, {PELVIS: PELVIS_WALK_HEIGHT})
+    frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
+    frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
+    frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+    frames.slots[:, NEAR_STEPS, PELVIS, TRANSLATION] = True
+    return Prior(frames)
+
+
+def steering_prior(task, ctx: StepContext) -> Prior:
+    """Walk along the target direction while facing the target facing: near tokens t+5..t+10 with
+    root velocity and heading and the pelvis, and the far token with the head facing the target."""
+    frames = walking_frames(ctx, task.direction, task.speed, task.facing, task.dt,
+                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
+    near = slice(4, NEAR_STEPS)
+    frames.visible[:, near] = True
+    frames.visible[:, NEAR_STEPS] = True
+    frames.slots[:, near, PELVIS] = True
+    frames.slots[:, near, ROOT] = True
+    frames.slots[:, NEAR_STEPS, HEAD] = True
+    return Prior(frames)
+
+
+def reach_prior(task, ctx: StepContext) -> Prior:
+    """Only the far token: the right hand at the target, due when the grace period ends."""
+    from tasktokens.envs.tasks.reach import GRACE_STEPS
+
+    n = task.num_envs
+    frames = TargetFrames.hidden(n)
+    frames.time = default_times(n, dt=task.env.control_dt)
+    steps_to_reach = (GRACE_STEPS - task.tracker.steps).clamp_min(0)
+    frames.time[:, NEAR_STEPS] = far_time_for_reach(steps_to_reach, task.env.control_dt)
+    frames.pos[:, NEAR_STEPS, RIGHT_HAND] = task.target
+    frames.slots[:, NEAR_STEPS, RIGHT_HAND, TRANSLATION] = True
+    frames.visible[:, NEAR_STEPS] = True
+    return Prior(frames)
+
+
+def strike_prior(task, ctx: StepContext) -> Prior:
+    """The Strike finite-state machine, per env: (1) farther than 2 m from the box, walk straight at
+    it facing it (t+10 and far tokens: pelvis and head, root velocity); (2) closer, hide the targets
+    and prompt "a person performs a kick"; (3) once the box is down, nothing."""
+    from tasktokens.envs.text import KICK
+
+    box = torch.from_numpy(task.sim.xpos[:, task.box_body, :2])
+    to_box = box - ctx.bodies.pos[:, 0, :2]
+    distance = to_box.norm(dim=-1)
+    direction = to_box / distance.clamp_min(1e-6).unsqueeze(-1)
+    facing = torch.atan2(direction[:, 1], direction[:, 0])
+    speed = torch.full_like(distance, STRIKE_APPROACH_SPEED)
+    frames = walking_frames(ctx, direction, speed, facing, task.env.control_dt,
+                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
+    down = task.up_cos < 0.2
+    approach = (distance >= STRIKE_NEAR) & ~down
+    frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = approach.unsqueeze(-1)
+    frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
+    frames.slots[:, NEAR_STEPS - 1, HEAD] = True
+    frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+    frames.slots[:, NEAR_STEPS, PELVIS, ROTATION] = True
+    frames.slots[:, NEAR_STEPS, HEAD, ROTATION] = True
+    return Prior(frames, prompt=KICK, prompt_on=~approach & ~down)
+
+
+JOINT_PRIORS = {"direction": direction_prior, "steering": steering_prior, "reach": reach_prior, "strike": strike_prior}
+PRIOR_MODES = ("none", "jc", "text", "jc+text")
+
+
+class Priors:
+    """Computes the ("prior", ...) entries of an env every step, for a priors mode of make_env.
+
+    "jc" fills the task's hand-made sparse targets (Long Jump has none: hidden targets) and lets a
+    finite-state machine prompt by itself (Strike's kick); "text" makes the text token visible
+    with the task's prompt ("a person is walking upright"; Reach: "a person reaches with its
+    right hand") wherever no prior prompt overrides it.
+    """
+
+    def __init__(self, env, mode: str) -> None:
+        from tasktokens.envs.text import REACH, WALK_UPRIGHT, embed
+
+        if mode not in PRIOR_MODES:
+            raise ValueError(f"priors must be one of {PRIOR_MODES}, got {mode!r}")
+        self.env = env
+        self.joints = "jc" in mode
+        self.text = "text" in mode
+        self.builder = JOINT_PRIORS.get(env.task.name) if self.joints else None
+        self.bodies = [env.body_index(b) for b in CONDITIONABLE_BODIES]
+        self._embed = embed
+        self._default = embed([REACH if env.task.name == "reach" else WALK_UPRIGHT])
+        self._prompts: dict[str, torch.Tensor] = {}
+
+    def __call__(self, ctx: StepContext) -> dict:
+        n = self.env.num_envs
+        text = self._default.expand(n, -1)
+        shown = torch.full((n, 1), self.text)
+        prior = self.builder(self.env.task, ctx) if self.builder is not None else Prior(TargetFrames.hidden(n))
+        if prior.prompt is not None:
+            if prior.prompt not in self._prompts:
+                self._prompts[prior.prompt] = self._embed([prior.prompt])
+            on = prior.prompt_on.unsqueeze(-1)
+            text = torch.where(on, self._prompts[prior.prompt], text)
+            shown = shown | on
+        out = encode_targets(prior.frames, ctx, self.bodies)
+        out[TEXT] = text * shown
+        out[TEXT_MASK] = shown
+        return out
