@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from tasktokens.assets.humanoid import ARMATURE_FACTOR, FRAME_SKIP, action_offset_scale, humanoid_xml
-from tasktokens.bench import machine, write_section
+from tasktokens.bench import section, write_section
 from tasktokens.envs.sim import BatchedSim
 
 
@@ -52,14 +52,12 @@ def main() -> None:
         lines.append(f"| {factor:g}{shipped} | {counts[0]} | {counts[1]} |")
         print(lines[-1], flush=True)
     if args.results:
-        body = (
-            "## Physics stability (blow-ups MuJoCo detected and the env recovered from)\n\n"
-            f"Command: `python benchmarks/physics_stability.py --envs {args.envs} --steps {args.steps} "
-            f"--factors {args.factors} --results {args.results}`\n\n"
-            f"Machine: {machine()}; {args.envs} envs x {args.steps} control steps (4 substeps each) per cell, "
-            f"fallen humanoids are not reset and keep thrashing; took {time.perf_counter() - start:.0f} s.\n\n"
-            + "\n".join(lines)
-        )
+        command = (f"python benchmarks/physics_stability.py --envs {args.envs} --steps {args.steps} "
+                   f"--factors {args.factors} --results {args.results}")
+        details = (f"{args.envs} envs x {args.steps} control steps (4 substeps each) per cell, fallen humanoids "
+                   "are not reset and keep thrashing")
+        body = section("Physics stability (blow-ups MuJoCo detected and the env recovered from)", command,
+                       details, time.perf_counter() - start, "\n".join(lines))
         write_section(args.results, "physics_stability", body)
 
 

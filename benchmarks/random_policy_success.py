@@ -14,7 +14,7 @@ import time
 import torch
 
 from tasktokens import keys
-from tasktokens.bench import machine, write_section
+from tasktokens.bench import section, write_section
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks import TASKS
 
@@ -48,13 +48,11 @@ def main() -> None:
         lines.append(f"| {task} | {closed} | {succeeded} | {100 * succeeded / closed:.1f}% |")
         print(lines[-1], flush=True)
     if args.results:
-        body = (
-            "## Random-policy success (the floor a trained policy must beat)\n\n"
-            f"Command: `python benchmarks/random_policy_success.py --windows {args.windows} --envs {args.envs} "
-            f"--seed {args.seed} --results {args.results}`\n\n"
-            f"Machine: {machine()}; eval envs (300-step episodes, no fall termination), uniform random "
-            f"actions; took {time.perf_counter() - start:.0f} s.\n\n" + "\n".join(lines)
-        )
+        command = (f"python benchmarks/random_policy_success.py --windows {args.windows} --envs {args.envs} "
+                   f"--seed {args.seed} --results {args.results}")
+        details = "eval envs (300-step episodes, no fall termination), uniform random actions"
+        body = section("Random-policy success (the floor a trained policy must beat)", command, details,
+                       time.perf_counter() - start, "\n".join(lines))
         write_section(args.results, "random_policy_success", body)
 
 

@@ -201,6 +201,12 @@ def machine() -> str:
     return f"{os.cpu_count()} cores, torch {torch.__version__}, mujoco {mujoco.__version__}, {torch.get_num_threads()} torch threads"
 
 
+def section(title: str, command: str, details: str, seconds: float, table: str) -> str:
+    """A RESULTS.md section: what was measured, the command, the machine and run length, the table."""
+    return (f"## {title}\n\nCommand: `{command}`\n\nMachine: {machine()}; {details}; "
+            f"the run took {seconds:.0f} s.\n\n{table}")
+
+
 def write_section(path: str, name: str, body: str) -> None:
     """Replace (or append) the section between `<!-- name:begin -->` and `<!-- name:end -->`."""
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"

@@ -35,14 +35,12 @@ def _bench_tasks(args: argparse.Namespace) -> None:
     table = bench.format_task_table(bench.task_rates(args.tasks, n, args.rounds, args.seconds), n)
     print(table)
     if args.results:
-        body = (
-            "## Task overhead (bare HumanoidEnv steps/s with each task, random actions)\n\n"
-            f"Command: `tasktokens bench --tasks {','.join(args.tasks)} --sizes {n} --rounds {args.rounds} "
-            f"--seconds {args.seconds} --results {args.results}`\n\n"
-            f"Machine: {bench.machine()}; medians of {args.rounds} alternating rounds; "
-            f"took {time.perf_counter() - start:.0f} s. Goal, reward, success and observation work of a "
-            "task against the plain env (the upright task).\n\n" + table
-        )
+        command = (f"tasktokens bench --tasks {','.join(args.tasks)} --sizes {n} --rounds {args.rounds} "
+                   f"--seconds {args.seconds} --results {args.results}")
+        details = (f"medians of {args.rounds} alternating rounds; each task's goal, reward, success and "
+                   "observation work against the plain env (the upright task)")
+        body = bench.section("Task overhead (bare HumanoidEnv steps/s with each task, random actions)",
+                             command, details, time.perf_counter() - start, table)
         bench.write_section(args.results, "task_overhead", body)
         print(f"wrote {args.results}")
 
@@ -59,19 +57,18 @@ def _bench(args: argparse.Namespace) -> None:
     table = bench.format_table(rows)
     print(table)
     if args.results:
-        body = (
-            "## Env throughput (control steps/s, random actions)\n\n"
-            f"Command: `tasktokens bench --sizes {','.join(map(str, args.sizes))} --rounds {args.rounds} "
-            f"--seconds {args.seconds} --results {args.results}`"
-            f"{' --no-gym' if args.no_gym else ''}\n\n"
-            f"Machine: {bench.machine()}; medians of {args.rounds} alternating rounds of "
-            f"{args.seconds} s each; the whole run took {time.perf_counter() - start:.0f} s.\n\n"
-            "Raw = `mujoco.batch` / `mujoco.rollout` stepping the same model with the same threads and "
-            "4 substeps, no Python beyond the controls (HumanoidEnv / raw divides by the faster of "
-            "the two). HumanoidEnv (bare, and as make_env returns it with StepCounter and RewardSum) "
-            "is stepped as a torchrl collector steps it (`step_and_maybe_reset`, with partial resets "
-            "of the envs that fell, which under random actions happens at nearly every step).\n\n" + table
+        command = (f"tasktokens bench --sizes {','.join(map(str, args.sizes))} --rounds {args.rounds} "
+                   f"--seconds {args.seconds} --results {args.results}{' --no-gym' if args.no_gym else ''}")
+        details = (
+            f"medians of {args.rounds} alternating rounds of {args.seconds} s each. Raw = `mujoco.batch` / "
+            "`mujoco.rollout` stepping the same model with the same threads and 4 substeps, no Python beyond "
+            "the controls (HumanoidEnv / raw divides by the faster of the two). HumanoidEnv (bare, and as "
+            "make_env returns it with StepCounter and RewardSum) is stepped as a torchrl collector steps it "
+            "(`step_and_maybe_reset`, with partial resets of the envs that fell, which under random actions "
+            "happens at nearly every step)"
         )
+        body = bench.section("Env throughput (control steps/s, random actions)", command, details,
+                             time.perf_counter() - start, table)
         bench.write_section(args.results, "env_throughput", body)
         print(f"wrote {args.results}")
 

@@ -148,3 +148,12 @@ def test_walking_heights_match_the_walk_clip(motion):
     head = motion.model.body("head").id - 1
     assert ref.body_pos[:, 0, 2].mean() == pytest.approx(P.PELVIS_WALK_HEIGHT, abs=0.01)
     assert ref.body_pos[:, head, 2].mean() == pytest.approx(P.HEAD_WALK_HEIGHT, abs=0.01)
+
+
+@pytest.mark.parametrize("num_envs", [1, 8])
+@pytest.mark.parametrize("mode", P.PRIOR_MODES)
+@pytest.mark.parametrize("task", ["direction", "steering", "reach", "strike", "long_jump"])
+def test_check_env_specs_every_task_and_prior_mode(motion, task, mode, num_envs):
+    from torchrl.envs.utils import check_env_specs
+
+    check_env_specs(make_env(task, num_envs, seed=0, priors=mode, motion=motion), seed=0)
