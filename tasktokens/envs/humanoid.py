@@ -94,7 +94,7 @@ class HumanoidEnv(EnvBase):
         self.terminate_on_fall = terminate_on_fall
         self.max_episode_steps = max_episode_steps
         self.control_dt = frame_skip * humanoid_spec().option.timestep
-        self.episode_step = torch.zeros(num_envs, dtype=torch.long)
+        self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.reset_mode = reset_mode
         self.random_heading = random_heading
         self.rng = torch.Generator()
@@ -116,7 +116,6 @@ class HumanoidEnv(EnvBase):
                            for b in range(1, self.sim.num_bodies + 1)]
         self._non_foot = np.array([n not in FOOT_BODIES for n in self.body_names])
         self._stand_qpos = self.model.qpos0[: self.nq_humanoid].copy()
-        self._qpos, self._qvel = torch.from_numpy(self.sim.qpos), torch.from_numpy(self.sim.qvel)
         self._pool: tuple[np.ndarray, np.ndarray] = (np.zeros((0, self.nq_humanoid)), np.zeros((0, self.nv_humanoid)))
         self._pool_next = 0
         self._physics_cache: tuple[int, TensorDictBase | None] = (-1, None)
@@ -169,17 +168,18 @@ class HumanoidEnv(EnvBase):
         )
 
     # ----------------------------------------------------------------- state
-    def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor | np.ndarray,
+    def set_state(self, env_ids: np.ndarray | torch.Tensor, qpos: torch.Tensor | np.ndarray,
                   qvel: torch.Tensor | np.ndarray) -> None:
         """Put envs env_ids at the given humanoid qpos (n, nq) and qvel (n, nv), world frame."""
         self.sim.set_state(np.asarray(env_ids), np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64))
 
-    def _context(self, action: torch.Tensor | None) -> StepContext:
+    def _context(self, action: np.ndarray | None) -> StepContext:
+        bodies = self.sim.body_arrays()
         return StepContext(
-            bodies=self.sim.bodies(),
-            heading=torch.from_numpy(heading(self.sim.body_arrays().rot)),
-            qpos=self._qpos,
-            qvel=self._qvel,
+            bodies=bodies,
+            heading=heading(bodies.rot),
+            qpos=self.sim.qpos,
+            qvel=self.sim.qvel,
             action=action,
             episode_step=self.episode_step,
         )
@@ -215,25 +215,22 @@ class HumanoidEnv(EnvBase):
         return qpos.numpy(), qvel.numpy()
 
     # ----------------------------------------------------------------- reset
-    def reset_ids(self, tensordict: TensorDictBase | None) -> torch.Tensor:
+    def reset_ids(self, tensordict: TensorDictBase | None) -> np.ndarray:
         """Ids of the envs a reset call concerns (all when there is no "_reset" mask)."""
         mask = None if tensordict is None else tensordict.get(keys.RESET, None)
         if mask is None:
-            return torch.arange(self.num_envs)
-        return mask.reshape(self.num_envs).nonzero().squeeze(-1).cpu()
+            return np.arange(self.num_envs)
+        return np.flatnonzero(mask.reshape(self.num_envs).cpu().numpy())
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         ids = self.reset_ids(tensordict)
-        ctx = self._context(None)
-        if len(ids):
-            qpos, qvel = self._initial_state(len(ids))
+        if ids.size:
+            qpos, qvel = self._initial_state(ids.size)
             self.set_state(ids, qpos, qvel)
             self.episode_step[ids] = 0
-            ctx.heading = torch.from_numpy(heading(self.sim.body_arrays().rot))
-            self.task.reset(ids, ctx)
-        no = np.zeros((self.num_envs, 1), dtype=bool)
-        no_t = torch.from_numpy(no)
-        return self._output(ctx, None, no, no, no, no, (no_t, no_t))
+            self.task.reset(ids, self._context(None))
+        flags = [np.zeros((self.num_envs, 1), dtype=bool) for _ in range(6)]  # separate: never aliased
+        return self._output(self._context(None), None, *flags[:4], (flags[4], flags[5]))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -254,18 +251,17 @@ class HumanoidEnv(EnvBase):
             stand = np.broadcast_to(self._stand_qpos, (failed.size, self.nq_humanoid))
             self.sim.set_state(failed, stand, np.zeros((failed.size, self.nv_humanoid)))
         self.episode_step += 1
-        ctx = self._context(torch.from_numpy(a))
-        reward = self.task.reward(ctx).reshape(self.num_envs, 1).float()
+        ctx = self._context(a)
+        reward = np.asarray(self.task.reward(ctx), dtype=np.float32).reshape(self.num_envs, 1)
         if failed.size:
             reward[failed] = 0.0
-        terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1).numpy()
+        terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1)
         if self.terminate_on_fall:
             terminated |= self.fallen()
         truncated = np.zeros_like(terminated)
         if self.max_episode_steps is not None:
-            truncated = (self.episode_step.numpy() >= self.max_episode_steps)[:, None] & ~terminated
-        success = self.task.update(ctx, torch.from_numpy(terminated | truncated).squeeze(-1))
-        success = tuple(s.reshape(self.num_envs, 1) for s in success)
+            truncated = (self.episode_step >= self.max_episode_steps)[:, None] & ~terminated
+        success = tuple(s.reshape(self.num_envs, 1) for s in self.task.update(ctx, (terminated | truncated)[:, 0]))
         return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 
     def fallen(self) -> np.ndarray:
@@ -273,18 +269,18 @@ class HumanoidEnv(EnvBase):
         heights = self.sim.body_arrays().pos[:, self._non_foot, 2]
         return (heights < self.fall_height).any(axis=1, keepdims=True)
 
-    def _output(self, ctx: StepContext, reward: torch.Tensor | None, terminated: np.ndarray,
+    def _output(self, ctx: StepContext, reward: np.ndarray | None, terminated: np.ndarray,
                 truncated: np.ndarray, invalid_physics: np.ndarray, invalid_action: np.ndarray,
-                success: tuple[torch.Tensor, torch.Tensor]) -> TensorDictBase:
+                success: tuple[np.ndarray, np.ndarray]) -> TensorDictBase:
         terminated, truncated = torch.from_numpy(terminated), torch.from_numpy(truncated)
         out = TensorDict(
             {
-                keys.OBSERVATION: state_observation(self.sim.body_arrays(), ctx.heading.numpy()),
+                keys.OBSERVATION: state_observation(ctx.bodies, ctx.heading),
                 keys.PHYSICS: self._physics_entries(),
                 keys.INVALID_PHYSICS: torch.from_numpy(invalid_physics),
                 keys.INVALID_ACTION: torch.from_numpy(invalid_action),
-                keys.SUCCESS: success[0],
-                keys.SUCCESS_VALID: success[1],
+                keys.SUCCESS: torch.from_numpy(success[0]),
+                keys.SUCCESS_VALID: torch.from_numpy(success[1]),
                 keys.DONE: terminated | truncated,
                 keys.TERMINATED: terminated,
                 keys.TRUNCATED: truncated,
@@ -292,9 +288,9 @@ class HumanoidEnv(EnvBase):
             batch_size=self.batch_size,
         )
         if reward is not None:
-            out.set(keys.REWARD, reward)
+            out.set(keys.REWARD, torch.from_numpy(reward))
         for key, value in self.task.observe(ctx).items():
-            out.set(key, value)
+            out.set(key, torch.from_numpy(value))
         if self.priors is not None:
             for key, value in self.priors(ctx).items():
                 out.set(key, value)
@@ -305,9 +301,9 @@ class HumanoidEnv(EnvBase):
         p = self.physics
         if self._physics_cache[0] != p.version:
             entries = TensorDict(
-                friction=p.friction.float().unsqueeze(-1),
-                gravity=p.gravity.float(),
-                mass=p.mass.float().unsqueeze(-1),
+                friction=torch.tensor(p.friction[:, None], dtype=torch.float32),
+                gravity=torch.tensor(p.gravity, dtype=torch.float32),
+                mass=torch.tensor(p.mass[:, None], dtype=torch.float32),
                 batch_size=self.batch_size,
             )
             self._physics_cache = (p.version, entries)

@@ -8,19 +8,24 @@ env echoes under ("physics", ...), so a critic, a logger or a sweep can see them
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from tasktokens.envs.sim import BatchedSim
 
 
-def _check_finite(name: str, values: torch.Tensor, minimum: float | None = None, strict: bool = False) -> None:
-    if not torch.isfinite(values).all():
+def _check_finite(name: str, values: np.ndarray, minimum: float | None = None, strict: bool = False) -> None:
+    if not np.isfinite(values).all():
         raise ValueError(f"{name} must be finite, got {values.tolist()}")
     if minimum is not None:
         bad = (values <= minimum) if strict else (values < minimum)
         if bad.any():
             op = ">" if strict else ">="
             raise ValueError(f"{name} must be {op} {minimum}, got {values[bad].tolist()}")
+
+
+def _ids_values(ids, values) -> tuple[np.ndarray, np.ndarray]:
+    """Ids (array-like, or a tensor) and one value per id, or one value for all of them."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    return ids, np.broadcast_to(np.asarray(values, dtype=np.float64), (ids.size,)).copy()
 
 
 class PhysicsParams:
@@ -43,45 +48,45 @@ class PhysicsParams:
         self._humanoid_bodies = slice(1, 1 + sim.num_bodies)
         self._nominal_mass = model.body_mass.copy()
         self._nominal_inertia = model.body_inertia.copy()
-        self.nominal_gravity = torch.tensor(model.opt.gravity.copy())
+        self.nominal_gravity = model.opt.gravity.copy()
         n = sim.num_sims
         self.version = 0  # bumped by every change, so that readers can cache what they derive
-        self.friction = torch.ones(n, dtype=torch.float64)
-        self.gravity = self.nominal_gravity.repeat(n, 1)
-        self.mass = torch.ones(n, dtype=torch.float64)
+        self.friction = np.ones(n)
+        self.gravity = np.tile(self.nominal_gravity, (n, 1))
+        self.mass = np.ones(n)
 
-    def set_friction(self, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def set_friction(self, ids, scale) -> None:
         """Friction of every geom = nominal * scale (scale >= 0), for simulations ids."""
-        scale = torch.as_tensor(scale, dtype=torch.float64).expand(len(ids))
+        ids, scale = _ids_values(ids, scale)
         _check_finite("friction scale", scale, minimum=0.0)
-        self._friction[ids.numpy()] = self._nominal_friction[None] * scale.numpy()[:, None, None]
+        self._friction[ids] = self._nominal_friction[None] * scale[:, None, None]
         self.friction[ids] = scale
         self.version += 1
 
-    def set_gravity(self, ids: torch.Tensor, gravity: torch.Tensor) -> None:
+    def set_gravity(self, ids, gravity) -> None:
         """Gravity vector (m/s^2, world frame) of simulations ids, (len(ids), 3) or (3,)."""
-        gravity = torch.as_tensor(gravity, dtype=torch.float64).expand(len(ids), 3)
+        ids = np.asarray(ids, dtype=np.int64)
+        gravity = np.broadcast_to(np.asarray(gravity, dtype=np.float64), (ids.size, 3))
         _check_finite("gravity", gravity)
-        self._gravity[ids.numpy()] = gravity.numpy()
+        self._gravity[ids] = gravity
         self.gravity[ids] = gravity
         self.version += 1
-        self.sim.batch.set_const(ids.numpy())
+        self.sim.batch.set_const(ids)
 
-    def set_gravity_scale(self, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def set_gravity_scale(self, ids, scale) -> None:
         """Gravity = nominal * scale (scale >= 0), for simulations ids."""
-        scale = torch.as_tensor(scale, dtype=torch.float64).expand(len(ids))
+        ids, scale = _ids_values(ids, scale)
         _check_finite("gravity scale", scale, minimum=0.0)
         self.set_gravity(ids, self.nominal_gravity * scale[:, None])
 
-    def set_mass(self, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def set_mass(self, ids, scale) -> None:
         """The humanoid's body masses and inertias = nominal * scale (scale > 0), for simulations
         ids; bodies a task adds (a box) keep theirs."""
-        scale = torch.as_tensor(scale, dtype=torch.float64).expand(len(ids))
+        ids, scale = _ids_values(ids, scale)
         _check_finite("mass scale", scale, minimum=0.0, strict=True)
-        idx, s = ids.numpy(), scale.numpy()
         bodies = self._humanoid_bodies
-        self._mass[idx, bodies] = self._nominal_mass[None, bodies] * s[:, None]
-        self._inertia[idx, bodies] = self._nominal_inertia[None, bodies] * s[:, None, None]
+        self._mass[ids, bodies] = self._nominal_mass[None, bodies] * scale[:, None]
+        self._inertia[ids, bodies] = self._nominal_inertia[None, bodies] * scale[:, None, None]
         self.mass[ids] = scale
         self.version += 1
-        self.sim.batch.set_const(idx)
+        self.sim.batch.set_const(ids)

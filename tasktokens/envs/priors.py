@@ -26,8 +26,8 @@ import torch
 from torchrl.data import Binary, Composite, Unbounded
 
 from tasktokens import keys
-from tasktokens.envs.rotations import quat_to_matrix
-from tasktokens.envs.tasks.base import StepContext
+from tasktokens.envs.rotations import quat_to_matrix, rotate_z
+from tasktokens.envs.sim import BodyState
 
 CONDITIONABLE_BODIES = ("pelvis", "head", "right_hand", "left_hand", "right_foot", "left_foot")
 NEAR_STEPS = 10
@@ -46,6 +46,25 @@ TARGET_SLOTS = (PRIOR, "target_slots")
 TARGET_MASK = (PRIOR, "target_mask")
 TEXT = (PRIOR, "text")
 TEXT_MASK = (PRIOR, "text_mask")
+
+
+@dataclass
+class PriorState:
+    """The current state the targets are relative to: torch views of the env's kinematics."""
+
+    bodies: BodyState
+    heading: torch.Tensor  # (N,)
+
+    def to_heading_frame(self, vectors: torch.Tensor) -> torch.Tensor:
+        """World-frame vectors (N, ..., 3) turned into each env's heading frame."""
+        return rotate_z(vectors, -self.heading)
+
+    @staticmethod
+    def of(env) -> "PriorState":
+        """The current state of a HumanoidEnv."""
+        from tasktokens.envs.observations import heading
+
+        return PriorState(env.sim.bodies(), torch.from_numpy(heading(env.sim.body_arrays().rot)))
 
 
 @dataclass
@@ -101,7 +120,7 @@ def _tan_norm(rot: torch.Tensor) -> torch.Tensor:
     return torch.cat((rot[..., :, 0], rot[..., :, 2]), dim=-1)
 
 
-def encode_targets(frames: TargetFrames, ctx: StepContext, bodies: list[int]) -> dict:
+def encode_targets(frames: TargetFrames, ctx: PriorState, bodies: list[int]) -> dict:
     """The ("prior", ...) target entries from world-frame frames and the current state.
 
     `bodies` are the indices of CONDITIONABLE_BODIES in the env's body tensors.
@@ -140,7 +159,7 @@ def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
                         torch.stack((zero, zero, one), -1)), -2)
 
 
-def walking_frames(ctx: StepContext, direction: torch.Tensor, speed: torch.Tensor, facing: torch.Tensor,
+def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor, facing: torch.Tensor,
                    dt: float, heights: dict[int, float]) -> TargetFrames:
     """Targets of an upright walk: every body's xy moves from the root's along `direction` (N, 2) at
     `speed` (N,), facing `facing` (N,) yaw, at the given heights per body slot; all slots hidden,
@@ -180,10 +199,15 @@ class Prior:
     prompt_on: torch.Tensor | None = None
 
 
-def direction_prior(task, ctx: StepContext) -> Prior:
+def _t(array) -> torch.Tensor:
+    return torch.as_tensor(array, dtype=torch.float64)
+
+
+def direction_prior(task, ctx: PriorState) -> Prior:
     """The pelvis walks along the target direction at the target speed: near token t+10 (pelvis
     translation and rotation, root velocity) and the far token at t+1 s (pelvis translation)."""
-    frames = walking_frames(ctx, task.direction, task.speed, task.angle, task.dt, {PELVIS: PELVIS_WALK_HEIGHT})
+    frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.angle), task.dt,
+                            {PELVIS: PELVIS_WALK_HEIGHT})
     frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
     frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
     frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
@@ -191,10 +215,10 @@ def direction_prior(task, ctx: StepContext) -> Prior:
     return Prior(frames)
 
 
-def steering_prior(task, ctx: StepContext) -> Prior:
+def steering_prior(task, ctx: PriorState) -> Prior:
     """Walk along the target direction while facing the target facing: near tokens t+5..t+10 with
     root velocity and heading and the pelvis, and the far token with the head facing the target."""
-    frames = walking_frames(ctx, task.direction, task.speed, task.facing, task.dt,
+    frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.facing), task.dt,
                             {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
     near = slice(4, NEAR_STEPS)
     frames.visible[:, near] = True
@@ -205,28 +229,28 @@ def steering_prior(task, ctx: StepContext) -> Prior:
     return Prior(frames)
 
 
-def reach_prior(task, ctx: StepContext) -> Prior:
+def reach_prior(task, ctx: PriorState) -> Prior:
     """Only the far token: the right hand at the target, due when the grace period ends."""
     from tasktokens.envs.tasks.reach import GRACE_STEPS
 
     n = task.num_envs
     frames = TargetFrames.hidden(n)
     frames.time = default_times(n, dt=task.env.control_dt)
-    steps_to_reach = (GRACE_STEPS - task.tracker.steps).clamp_min(0)
+    steps_to_reach = (GRACE_STEPS - torch.from_numpy(task.tracker.steps)).clamp_min(0)
     frames.time[:, NEAR_STEPS] = far_time_for_reach(steps_to_reach, task.env.control_dt)
-    frames.pos[:, NEAR_STEPS, RIGHT_HAND] = task.target
+    frames.pos[:, NEAR_STEPS, RIGHT_HAND] = _t(task.target)
     frames.slots[:, NEAR_STEPS, RIGHT_HAND, TRANSLATION] = True
     frames.visible[:, NEAR_STEPS] = True
     return Prior(frames)
 
 
-def strike_prior(task, ctx: StepContext) -> Prior:
+def strike_prior(task, ctx: PriorState) -> Prior:
     """The Strike finite-state machine, per env: (1) farther than 2 m from the box, walk straight at
     it facing it (t+10 and far tokens: pelvis and head, root velocity); (2) closer, hide the targets
     and prompt "a person performs a kick"; (3) once the box is down, nothing."""
     from tasktokens.envs.text import KICK
 
-    box = torch.from_numpy(task.sim.xpos[:, task.box_body, :2])
+    box = _t(task.box_position()[:, :2])
     to_box = box - ctx.bodies.pos[:, 0, :2]
     distance = to_box.norm(dim=-1)
     direction = to_box / distance.clamp_min(1e-6).unsqueeze(-1)
@@ -234,7 +258,7 @@ def strike_prior(task, ctx: StepContext) -> Prior:
     speed = torch.full_like(distance, STRIKE_APPROACH_SPEED)
     frames = walking_frames(ctx, direction, speed, facing, task.env.control_dt,
                             {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
-    down = task.up_cos < 0.2
+    down = torch.from_numpy(task.up_cos < 0.2)
     approach = (distance >= STRIKE_NEAR) & ~down
     frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = approach.unsqueeze(-1)
     frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
@@ -272,7 +296,9 @@ class Priors:
         self._default = embed([REACH if env.task.name == "reach" else WALK_UPRIGHT])
         self._prompts: dict[str, torch.Tensor] = {}
 
-    def __call__(self, ctx: StepContext) -> dict:
+    def __call__(self, step) -> dict:
+        """The entries for the env's current state (`step`: the env's StepContext)."""
+        ctx = PriorState(self.env.sim.bodies(), torch.from_numpy(step.heading))  # reuses its heading
         n = self.env.num_envs
         text = self._default.expand(n, -1)
         shown = torch.full((n, 1), self.text)

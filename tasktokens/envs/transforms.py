@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform
@@ -52,7 +53,7 @@ class PhysicsPerturbation(Transform):
         super().__init__(in_keys=[], out_keys=[])
         self.low, self.high = _parse_scale(f"{type(self).__name__} {self.name}", scale, self.minimum, self.strict)
 
-    def apply(self, physics: PhysicsParams, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def apply(self, physics: PhysicsParams, ids: np.ndarray, scale: np.ndarray) -> None:
         raise NotImplementedError
 
     def _humanoid(self) -> HumanoidEnv:
@@ -65,8 +66,8 @@ class PhysicsPerturbation(Transform):
     def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
         env = self._humanoid()
         ids = env.reset_ids(tensordict)
-        if len(ids):
-            draw = torch.rand(len(ids), generator=env.rng, dtype=torch.float64)
+        if ids.size:
+            draw = torch.rand(ids.size, generator=env.rng, dtype=torch.float64).numpy()
             self.apply(env.physics, ids, self.low + (self.high - self.low) * draw)
         return tensordict
 
@@ -81,7 +82,7 @@ class FrictionPerturbation(PhysicsPerturbation):
 
     name = "friction scale"
 
-    def apply(self, physics: PhysicsParams, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def apply(self, physics: PhysicsParams, ids: np.ndarray, scale: np.ndarray) -> None:
         physics.set_friction(ids, scale)
 
 
@@ -90,7 +91,7 @@ class GravityPerturbation(PhysicsPerturbation):
 
     name = "gravity scale"
 
-    def apply(self, physics: PhysicsParams, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def apply(self, physics: PhysicsParams, ids: np.ndarray, scale: np.ndarray) -> None:
         physics.set_gravity_scale(ids, scale)
 
 
@@ -100,5 +101,5 @@ class MassPerturbation(PhysicsPerturbation):
     name = "mass scale"
     strict = True
 
-    def apply(self, physics: PhysicsParams, ids: torch.Tensor, scale: torch.Tensor) -> None:
+    def apply(self, physics: PhysicsParams, ids: np.ndarray, scale: np.ndarray) -> None:
         physics.set_mass(ids, scale)

@@ -21,12 +21,12 @@ def _standing(task, n=3, yaw=0.0, priors="jc"):
 
 
 def _encode(env, frames):
-    return P.encode_targets(frames, env._context(None), [env.body_index(b) for b in P.CONDITIONABLE_BODIES])
+    return P.encode_targets(frames, P.PriorState.of(env), [env.body_index(b) for b in P.CONDITIONABLE_BODIES])
 
 
 def test_targets_at_the_current_pose_encode_as_zero_offsets_and_identity():
     env = _standing(None, yaw=0.7)
-    ctx = env._context(None)
+    ctx = P.PriorState.of(env)
     bodies = [env.body_index(b) for b in P.CONDITIONABLE_BODIES]
     frames = P.TargetFrames.hidden(3)
     frames.pos[:] = ctx.bodies.pos[:, bodies].unsqueeze(1)
@@ -64,8 +64,8 @@ def test_direction_prior_walks_the_pelvis_along_the_target():
 
     env = _standing(DirectionTask())
     task = env.task
-    task.set_goal(torch.arange(3), torch.tensor([0.0, math.pi / 2, math.pi]), torch.tensor([1.0, 2.0, 0.0]))
-    prior = P.direction_prior(task, env._context(None))
+    task.set_goal(np.arange(3), [0.0, math.pi / 2, math.pi], [1.0, 2.0, 0.0])
+    prior = P.direction_prior(task, P.PriorState.of(env))
     frames = prior.frames
     assert frames.visible[0].nonzero().squeeze(-1).tolist() == [9, 10]
     root = env.sim.bodies().pos[:, 0, :2]
@@ -81,9 +81,9 @@ def test_steering_prior_faces_the_target_facing():
 
     env = _standing(SteeringTask())
     task = env.task
-    task.set_goal(torch.arange(3), 0.0, 1.5)
-    task.set_facing(torch.arange(3), math.pi / 2)
-    frames = P.steering_prior(task, env._context(None)).frames
+    task.set_goal(np.arange(3), 0.0, 1.5)
+    task.set_facing(np.arange(3), math.pi / 2)
+    frames = P.steering_prior(task, P.PriorState.of(env)).frames
     assert frames.visible[0].nonzero().squeeze(-1).tolist() == [4, 5, 6, 7, 8, 9, 10]
     head_x_axis = frames.rot[0, 10, P.HEAD, :, 0]
     torch.testing.assert_close(head_x_axis, torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), atol=1e-9, rtol=0)
@@ -95,10 +95,10 @@ def test_reach_prior_is_the_far_right_hand_target():
 
     env = _standing(ReachTask())
     task = env.task
-    task.tracker.steps[:] = torch.tensor([0, 40, 58])
-    frames = P.reach_prior(task, env._context(None)).frames
+    task.tracker.steps[:] = [0, 40, 58]
+    frames = P.reach_prior(task, P.PriorState.of(env)).frames
     assert frames.visible.sum(-1).tolist() == [1, 1, 1] and frames.visible[:, 10].all()
-    torch.testing.assert_close(frames.pos[:, 10, P.RIGHT_HAND], task.target)
+    torch.testing.assert_close(frames.pos[:, 10, P.RIGHT_HAND], torch.from_numpy(task.target))
     torch.testing.assert_close(frames.time[:, 10], torch.tensor([50, 10, 3], dtype=torch.float64) / 30)
 
 
@@ -116,7 +116,7 @@ def test_strike_finite_state_machine_phases():
     assert out[P.TARGET_MASK].any(-1).tolist() == [True, False, False]
     assert out[P.TEXT_MASK].squeeze(-1).tolist() == [False, True, False]
     torch.testing.assert_close(out[P.TEXT][1], embed([KICK])[0])
-    approach = P.strike_prior(task, ctx).frames
+    approach = P.strike_prior(task, P.PriorState.of(env)).frames
     to_box = approach.pos[0, 9, P.PELVIS, :2] - env.sim.bodies().pos[0, 0, :2]
     assert to_box[0] > 0 and abs(to_box[1]) < 1e-9  # walks straight at the box
 

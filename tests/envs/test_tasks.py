@@ -23,47 +23,47 @@ def test_check_env_specs(motion, task, num_envs):
 
 def test_segments_measure_after_grace_and_failures_stick():
     tracker = SegmentTracker(2, grace_steps=2)
-    tracker.start(torch.arange(2), 5)
-    ok = torch.tensor([True, True])
-    tracker.record(torch.tensor([False, False]))  # inside the grace period: ignored
+    tracker.start(np.arange(2), 5)
+    ok = np.array([True, True])
+    tracker.record(np.array([False, False]))  # inside the grace period: ignored
     tracker.record(ok)
-    tracker.record(torch.tensor([True, False]))  # env 1 fails once ...
+    tracker.record(np.array([True, False]))  # env 1 fails once ...
     tracker.record(ok)
     tracker.record(ok)  # ... and stays failed
     assert tracker.due().all()
     success, valid = tracker.close(tracker.due())
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
-    tracker.start(torch.tensor([1]), 5)  # a new segment starts clean (no cumulative failures)
+    tracker.start(np.array([1]), 5)  # a new segment starts clean (no cumulative failures)
     for _ in range(5):
         tracker.record(ok)
-    success, valid = tracker.close(torch.tensor([False, True]))
+    success, valid = tracker.close(np.array([False, True]))
     assert success.tolist() == [False, True] and valid.tolist() == [False, True]
 
 
 def test_a_segment_that_ends_inside_its_grace_period_is_not_counted():
     tracker = SegmentTracker(1, grace_steps=60)
-    tracker.start(torch.arange(1), 199)
+    tracker.start(np.arange(1), 199)
     for _ in range(30):
-        tracker.record(torch.tensor([True]))
-    assert tracker.close(torch.tensor([True]))[1].tolist() == [False]
+        tracker.record(np.array([True]))
+    assert tracker.close(np.array([True]))[1].tolist() == [False]
 
 
 @pytest.mark.parametrize("speed_along, ok", [(0.81, True), (0.79, False), (1.19, True), (1.21, False)])
 def test_direction_speed_error_threshold(speed_along, ok):
     """19% speed error passes, 21% fails (target 1 m/s along +x)."""
-    reward, error = direction_reward(torch.tensor([[speed_along, 0.0]]), torch.tensor([[1.0, 0.0]]), torch.tensor([1.0]))
-    assert (error.abs() <= 0.2).item() is ok
-    assert reward.item() == pytest.approx(math.exp(-10 * (1 - speed_along) ** 2))
+    reward, error = direction_reward(np.array([[speed_along, 0.0]]), np.array([[1.0, 0.0]]), np.array([1.0]))
+    assert bool(abs(error[0]) <= 0.2) is ok
+    assert reward[0] == pytest.approx(math.exp(-10 * (1 - speed_along) ** 2))
 
 
 def test_direction_reward_terms():
-    direction, speed = torch.tensor([[1.0, 0.0]]), torch.tensor([2.0])
-    sideways, _ = direction_reward(torch.tensor([[2.0, 3.0]]), direction, speed)
-    assert sideways.item() == pytest.approx(math.exp(-0.1 * 9.0))  # tangential speed, as a norm
-    backwards, _ = direction_reward(torch.tensor([[-0.6, 0.0]]), direction, speed)
-    assert backwards.item() == 0.0
-    _, still = direction_reward(torch.tensor([[0.3, 0.0]]), direction, torch.tensor([0.0]))
-    assert still.item() == pytest.approx(-0.3)  # for a stand-still target the error is absolute
+    direction, speed = np.array([[1.0, 0.0]]), np.array([2.0])
+    sideways, _ = direction_reward(np.array([[2.0, 3.0]]), direction, speed)
+    assert sideways[0] == pytest.approx(math.exp(-0.1 * 9.0))  # tangential speed, as a norm
+    backwards, _ = direction_reward(np.array([[-0.6, 0.0]]), direction, speed)
+    assert backwards[0] == 0.0
+    _, still = direction_reward(np.array([[0.3, 0.0]]), direction, np.array([0.0]))
+    assert still[0] == pytest.approx(-0.3)  # for a stand-still target the error is absolute
 
 
 def _env(task, n=2):
@@ -78,9 +78,9 @@ def _run_segment(env, set_pose, steps):
     results = None
     for _ in range(steps):
         set_pose(env)
-        ctx = env._context(torch.zeros(env.num_envs, 28))
+        ctx = env._context(np.zeros((env.num_envs, 28)))
         task.reward(ctx)
-        success, valid = task.update(ctx, torch.zeros(env.num_envs, dtype=torch.bool))
+        success, valid = task.update(ctx, np.zeros(env.num_envs, dtype=bool))
         if valid.any():
             results = (success, valid)
     return results
@@ -89,14 +89,14 @@ def _run_segment(env, set_pose, steps):
 def test_direction_success_at_19_and_21_percent_error():
     env = _env(DirectionTask())
     task = env.task
-    task.set_goal(torch.arange(2), 0.0, 1.0)
+    task.set_goal(np.arange(2), 0.0, 1.0)
     dt = env.control_dt
     speeds = np.array([0.81, 0.79])
 
     def walk(env):
         qpos = np.tile(env.model.qpos0, (2, 1))
-        qpos[:, 0] = task.prev_root[:, 0].numpy() + speeds * dt
-        env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+        qpos[:, 0] = task.prev_root[:, 0] + speeds * dt
+        env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
 
     task.prev_root[:] = 0.0
     success, valid = _run_segment(env, walk, 199)
@@ -106,15 +106,15 @@ def test_direction_success_at_19_and_21_percent_error():
 def test_steering_facing_error_44_vs_46_degrees():
     env = _env(SteeringTask())
     task = env.task
-    task.set_goal(torch.arange(2), 0.0, 1.0)
-    task.set_facing(torch.arange(2), 0.0)
-    yaw = torch.tensor([math.radians(44), math.radians(46)], dtype=torch.float64)
+    task.set_goal(np.arange(2), 0.0, 1.0)
+    task.set_facing(np.arange(2), 0.0)
+    yaw = np.radians([44.0, 46.0])
 
     def walk_turned(env):
         qpos = np.tile(env.model.qpos0, (2, 1))
-        qpos[:, 0] = task.prev_root[:, 0].numpy() + 1.0 * env.control_dt
-        qpos[:, 3:7] = torch.stack([torch.cos(yaw / 2), 0 * yaw, 0 * yaw, torch.sin(yaw / 2)], -1).numpy()
-        env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+        qpos[:, 0] = task.prev_root[:, 0] + 1.0 * env.control_dt
+        qpos[:, 3:7] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], -1)
+        env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
 
     task.prev_root[:] = 0.0
     success, valid = _run_segment(env, walk_turned, 199)
@@ -124,11 +124,11 @@ def test_steering_facing_error_44_vs_46_degrees():
 def test_reach_success_at_19_and_21_cm():
     env = _env(ReachTask())
     task = env.task
-    task.tracker.start(torch.arange(2), 100)
+    task.tracker.start(np.arange(2), 100)
     hand = env.body_index("right_hand")
-    env.set_state(torch.arange(2), np.tile(env.model.qpos0, (2, 1)), np.zeros((2, 34)))
-    hand_pos = env.sim.bodies().pos[:, hand].clone()
-    task.target[:] = hand_pos + torch.tensor([[0.19, 0.0, 0.0], [0.21, 0.0, 0.0]], dtype=torch.float64)
+    env.set_state(np.arange(2), np.tile(env.model.qpos0, (2, 1)), np.zeros((2, 34)))
+    hand_pos = env.sim.body_arrays().pos[:, hand].copy()
+    task.target[:] = hand_pos + [[0.19, 0.0, 0.0], [0.21, 0.0, 0.0]]
     reward = task.reward(env._context(None))
     assert reward.tolist() == pytest.approx([math.exp(-4 * 0.19**2), math.exp(-4 * 0.21**2)], rel=1e-4)
     success, valid = _run_segment(env, lambda e: None, 100)  # the pose held still for a whole target
@@ -141,19 +141,19 @@ def test_goal_coins_are_drawn_per_env():
     task = env.task
     stopped = task.speed == 0
     assert 0 < stopped.sum() < 4096  # the 5% stand-still coin, both outcomes in one reset batch
-    before = task.angle.clone()
-    task._on_goal_change(torch.arange(4096))
-    turn = (task.angle - before).abs()
-    turn = torch.minimum(turn, 2 * math.pi - turn)
-    assert (turn > 1.6).any() and (turn <= 1.57).float().mean() > 0.7  # fresh (20%) and turned (80%)
+    before = task.angle.copy()
+    task._on_goal_change(np.arange(4096))
+    turn = np.abs(task.angle - before)
+    turn = np.minimum(turn, 2 * math.pi - turn)
+    assert (turn > 1.6).any() and (turn <= 1.57).mean() > 0.7  # fresh (20%) and turned (80%)
 
 
 def test_goals_are_egocentric(motion):
     env = make_env("reach", 4, seed=0, motion=motion)
     td = env.reset()
     base = env.base_env
-    world = base.task.target - base.sim.bodies().pos[:, 0]
-    torch.testing.assert_close(td[keys.TASK_GOAL].norm(dim=-1), world.norm(dim=-1).float())
+    world = base.task.target - base.sim.body_arrays().pos[:, 0]
+    torch.testing.assert_close(td[keys.TASK_GOAL].norm(dim=-1), torch.from_numpy(np.linalg.norm(world, axis=-1)).float())
     body_pos = td[keys.TASK, "body_pos"].view(4, 2, 3)
     assert torch.allclose(body_pos[:, 0, :2], torch.zeros(4, 2), atol=1e-6)  # pelvis above the origin
 
@@ -173,23 +173,23 @@ def _jump_landing(env, jump):
     from tasktokens.envs.tasks.long_jump import LINE_X
 
     qpos = np.tile(env.model.qpos0, (2, 1))
-    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
-    offset = env.sim.bodies().pos[:, :, 0].mean(-1).numpy()  # mean body x of a pose at the origin
+    env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
+    offset = env.sim.body_arrays().pos[:, :, 0].mean(-1)  # mean body x of a pose at the origin
     qpos[:, 0] = LINE_X + np.asarray(jump) - offset
-    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
+    env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
 
 
 def test_long_jump_success_at_1_6_vs_1_4_m():
     env = _env(LongJumpTask())
     task = env.task
     _jump_landing(env, [1.6, 1.4])
-    ctx = env._context(torch.zeros(2, 28))
+    ctx = env._context(np.zeros((2, 28)))
     reward = task.reward(ctx)
     ended = task.terminated(ctx)
     assert ended.tolist() == [True, True]  # landing ends the episode
     success, valid = task.update(ctx, ended)
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
-    torch.testing.assert_close(task.jump_length, torch.tensor([1.6, 1.4], dtype=torch.float64))
+    np.testing.assert_allclose(task.jump_length, [1.6, 1.4])
     assert reward[0] > 30 * 1.6 and reward[1] > 30 * 1.4  # the landing bonus
 
 
@@ -199,8 +199,8 @@ def test_long_jump_corridor_and_no_landing_before_the_line():
     qpos = np.tile(env.model.qpos0, (2, 1))
     qpos[:, 0] = 5.0
     qpos[1, 1] = 0.6  # outside the 1 m corridor
-    env.set_state(torch.arange(2), qpos, np.zeros((2, 34)))
-    ctx = env._context(torch.zeros(2, 28))
+    env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
+    ctx = env._context(np.zeros((2, 28)))
     task.reward(ctx)
     assert task.terminated(ctx).tolist() == [False, True]
     success, valid = task.update(ctx, task.terminated(ctx))
@@ -210,18 +210,17 @@ def test_long_jump_corridor_and_no_landing_before_the_line():
 def test_long_jump_starts_facing_the_line(motion):
     env = make_env("long_jump", 16, seed=0, motion=motion)
     td = env.reset()
-    assert torch.allclose(env.base_env._context(None).heading, torch.zeros(16, dtype=torch.float64), atol=1e-6)
+    np.testing.assert_allclose(env.base_env._context(None).heading, np.zeros(16), atol=1e-6)
     torch.testing.assert_close(td[keys.TASK_GOAL][:, 3], torch.full((16,), 20.0))
 
 
 def _tip_box(env, degrees):
     """Stand the box next to the humanoid, tipped about its x axis by degrees[i]."""
     task = env.task
-    tilt = torch.tensor(np.radians(degrees), dtype=torch.float64)
-    pose = torch.stack((torch.full((2,), 3.0, dtype=torch.float64), torch.zeros(2, dtype=torch.float64),
-                        torch.full((2,), 0.9, dtype=torch.float64), torch.cos(tilt / 2), torch.sin(tilt / 2),
-                        torch.zeros(2, dtype=torch.float64), torch.zeros(2, dtype=torch.float64)), -1)
-    env.sim.qpos[:, task.qpos_adr : task.qpos_adr + 7] = pose.numpy()
+    tilt = np.radians(degrees)
+    pose = np.stack((np.full(2, 3.0), np.zeros(2), np.full(2, 0.9), np.cos(tilt / 2), np.sin(tilt / 2),
+                     np.zeros(2), np.zeros(2)), -1)
+    env.sim.qpos[:, task.qpos_adr : task.qpos_adr + 7] = pose
     env.sim.forward(np.arange(2))
 
 
@@ -229,10 +228,10 @@ def test_strike_success_when_tipped_80_not_70_degrees():
     env = _env(StrikeTask())
     task = env.task
     _tip_box(env, [80.0, 70.0])
-    ctx = env._context(torch.zeros(2, 28))
+    ctx = env._context(np.zeros((2, 28)))
     reward = task.reward(ctx)
     assert not task.terminated(ctx).any()
-    success, valid = task.update(ctx, torch.ones(2, dtype=torch.bool))
+    success, valid = task.update(ctx, np.ones(2, dtype=bool))
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
     assert reward[0] == 1.0 and reward[1] == pytest.approx(0.6 * (1 - math.cos(math.radians(70))), rel=1e-4)
 
@@ -242,16 +241,16 @@ def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion
     env.reset()
     base = env.base_env
     task = base.task
-    box = torch.from_numpy(base.sim.xpos[:, task.box_body, :2] - base.sim.xpos[:, 1, :2]).norm(dim=-1)
+    box = np.linalg.norm(base.sim.xpos[:, task.box_body, :2] - base.sim.xpos[:, 1, :2], axis=-1)
     assert ((box >= 0.5 - 1e-6) & (box <= 10.0)).all()
     near = box <= 1.5
-    assert 0.4 < near.float().mean() < 0.75  # the 0.5 near coin (plus far draws below 1.5 m)
+    assert 0.4 < near.mean() < 0.75  # the 0.5 near coin (plus far draws below 1.5 m)
     twin = _env(StrikeTask())
     qpos = np.tile(twin.model.qpos0, (2, 1))
     qpos[:, twin.model.joint("right_shoulder_y").qposadr[0]] = -math.pi / 2  # right arm pointing forward
-    twin.set_state(torch.arange(2), qpos[:, :35], np.zeros((2, 34)))
-    head = twin.sim.bodies().pos[0, twin.body_index("head")].numpy()
-    hand = twin.sim.bodies().pos[1, twin.body_index("right_hand")].numpy()
+    twin.set_state(np.arange(2), qpos[:, :35], np.zeros((2, 34)))
+    head = twin.sim.body_arrays().pos[0, twin.body_index("head")]
+    hand = twin.sim.body_arrays().pos[1, twin.body_index("right_hand")]
     box = twin.task.qpos_adr
     twin.sim.qpos[0, box : box + 7] = [head[0] - 0.29, head[1], 0.9, 1, 0, 0, 0]  # behind the head: forbidden
     twin.sim.qpos[1, box : box + 7] = [hand[0] + 0.23, hand[1], 0.9, 1, 0, 0, 0]  # at the fist: allowed

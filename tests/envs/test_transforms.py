@@ -46,9 +46,9 @@ def test_ranges_are_drawn_per_env_and_only_at_their_reset(motion):
     mask = torch.zeros(8, 1, dtype=torch.bool)
     mask[5] = True
     after = env.reset(TensorDict({keys.RESET: mask}, batch_size=[8]))
-    changed = base.physics.friction.float() != friction
+    changed = base.physics.friction.astype(np.float32) != friction.numpy()
     assert changed.tolist() == [False] * 5 + [True] + [False] * 2
-    assert after[keys.FRICTION][5] == base.physics.friction[5].float()
+    assert after[keys.FRICTION][5].item() == np.float32(base.physics.friction[5])
 
 
 def test_fixed_values_and_reproducible_draws(motion):

@@ -2,7 +2,9 @@
 
 HumanoidEnv owns the physics, resets, falls and the state observation; a task is a small object
 with hooks, in the manner of dm_control's composer.Task. Every hook is batched over the envs:
-tensors are (N, ...) and no hook loops over envs in Python.
+arrays are (N, ...) and no hook loops over envs in Python. Hooks work on numpy arrays, like the
+env's own hot path (on these small arrays a numpy op costs a few microseconds, a torch op 5-15,
+and the hooks run every control step); the env turns what they return into tensors once.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import mujoco
+import numpy as np
 import torch
 from torchrl.data import Composite
 
@@ -22,26 +25,26 @@ if TYPE_CHECKING:
 
 @dataclass
 class StepContext:
-    """What a task sees after a physics step (or after a reset)."""
+    """What a task sees after a physics step (or after a reset); numpy views, float64."""
 
-    bodies: BodyState  # world-frame body kinematics, float64, (N, bodies, ...)
-    heading: torch.Tensor  # root yaw, (N,)
-    qpos: torch.Tensor  # (N, nq) float64
-    qvel: torch.Tensor  # (N, nv) float64
-    action: torch.Tensor | None  # the applied action in [-1, 1], (N, nu); None at reset
-    episode_step: torch.Tensor  # control steps since each env's episode began, (N,)
-    _turn: tuple[torch.Tensor, torch.Tensor] | None = None
+    bodies: BodyState  # world-frame body kinematics, (N, bodies, ...)
+    heading: np.ndarray  # root yaw, (N,)
+    qpos: np.ndarray  # (N, nq)
+    qvel: np.ndarray  # (N, nv)
+    action: np.ndarray | None  # the applied action in [-1, 1], (N, nu); None at reset
+    episode_step: np.ndarray  # control steps since each env's episode began, (N,)
+    _turn: tuple[np.ndarray, np.ndarray] | None = None
 
-    def to_heading_frame(self, vectors: torch.Tensor) -> torch.Tensor:
+    def to_heading_frame(self, vectors: np.ndarray) -> np.ndarray:
         """World-frame vectors (N, ..., 2 or 3) turned into each env's heading frame (yaw removed)."""
         if self._turn is None:
-            self._turn = (torch.cos(self.heading), torch.sin(self.heading))
-        c, s = self._turn
-        while c.dim() < vectors.dim() - 1:
-            c, s = c.unsqueeze(-1), s.unsqueeze(-1)
+            self._turn = (np.cos(self.heading), np.sin(self.heading))
+        c, s = (a.reshape(-1, *([1] * (vectors.ndim - 2))) for a in self._turn)
+        out = vectors.copy()
         x, y = vectors[..., 0], vectors[..., 1]
-        turned = (c * x + s * y, c * y - s * x)
-        return torch.stack((*turned, *vectors[..., 2:].unbind(-1)), dim=-1)
+        out[..., 0] = c * x + s * y
+        out[..., 1] = c * y - s * x
+        return out
 
 
 class Task:
@@ -63,24 +66,31 @@ class Task:
         self.device = env.device
         self.generator = env.rng
 
+    def rand(self, n: int) -> np.ndarray:
+        """n uniform draws in [0, 1) from the env's seeded generator."""
+        return torch.rand(n, generator=self.generator, dtype=torch.float64).numpy()
+
+    def uniform(self, n: int, low: float, high: float) -> np.ndarray:
+        return low + (high - low) * self.rand(n)
+
     def observation_spec(self) -> Composite:
         """Spec of the entries `observe` writes (batch dims included)."""
         return Composite(shape=(self.num_envs,))
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         """Start new episodes in envs env_ids (sample goals)."""
 
     def observe(self, ctx: StepContext) -> dict:
-        """Task entries of the observation, keyed as in observation_spec."""
+        """Task entries of the observation (numpy, float32), keyed as in observation_spec."""
         return {}
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
+    def reward(self, ctx: StepContext) -> np.ndarray:
         """(N,) reward of the step that led to ctx."""
-        return torch.zeros(self.num_envs)
+        return np.zeros(self.num_envs)
 
-    def terminated(self, ctx: StepContext) -> torch.Tensor:
+    def terminated(self, ctx: StepContext) -> np.ndarray:
         """(N,) bool: task-specific termination (falls are the env's)."""
-        return torch.zeros(self.num_envs, dtype=torch.bool)
+        return np.zeros(self.num_envs, dtype=bool)
 
     def markers(self, env_id: int) -> list:
         """Targets to draw when rendering env env_id: tasktokens.envs.render marker tuples."""
@@ -90,11 +100,11 @@ class Task:
         """World points (besides the humanoid) a rendering camera should keep in view."""
         return []
 
-    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """After the step's reward: book success, move the goal schedule on.
 
         `ended` (N,) bool marks episodes that end at this step. Returns (success, valid), (N,)
         bool: the results of the success windows that closed at this step.
         """
-        none = torch.zeros(self.num_envs, dtype=torch.bool)
+        none = np.zeros(self.num_envs, dtype=bool)
         return none, none

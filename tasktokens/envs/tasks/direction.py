@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 
-import torch
+import numpy as np
 from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, uniform, wrap_angle
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, wrap_angle
 from tasktokens.envs.tasks.segments import SegmentTracker
 
 SEGMENT_STEPS = 199
@@ -35,14 +35,14 @@ SPEED_TOLERANCE = 0.2
 MIN_TARGET_SPEED = 1e-6  # below it a target counts as "stand still": the error is absolute
 
 
-def direction_reward(velocity: torch.Tensor, direction: torch.Tensor, speed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def direction_reward(velocity: np.ndarray, direction: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(reward, speed error e) for planar velocities (N, 2), unit directions (N, 2), speeds (N,)."""
     along = (velocity * direction).sum(-1)
     still = speed < MIN_TARGET_SPEED
-    error = torch.where(still, speed - along, (speed - along) / speed.clamp_min(MIN_TARGET_SPEED))
-    tangential = (velocity - along.unsqueeze(-1) * direction).norm(dim=-1)
-    reward = torch.exp(-(10 * error**2 + 0.1 * tangential**2))
-    return torch.where(along < -0.5, torch.zeros_like(reward), reward), error
+    error = np.where(still, speed - along, (speed - along) / np.maximum(speed, MIN_TARGET_SPEED))
+    tangential = np.linalg.norm(velocity - along[:, None] * direction, axis=-1)
+    reward = np.exp(-(10 * error**2 + 0.1 * tangential**2))
+    return np.where(along < -0.5, 0.0, reward), error
 
 
 class DirectionTask(Task):
@@ -54,11 +54,11 @@ class DirectionTask(Task):
         super().bind(env)
         n = self.num_envs
         self.tracker = SegmentTracker(n, self.grace_steps)
-        self.angle = torch.zeros(n, dtype=torch.float64)  # target direction, world yaw
-        self.direction = torch.zeros(n, 2, dtype=torch.float64)  # the same as a unit vector
-        self.speed = torch.zeros(n, dtype=torch.float64)
-        self.prev_root = torch.zeros(n, 2, dtype=torch.float64)
-        self.speed_error = torch.zeros(n, dtype=torch.float64)
+        self.angle = np.zeros(n)  # target direction, world yaw
+        self.direction = np.zeros((n, 2))  # the same as a unit vector
+        self.speed = np.zeros(n)
+        self.prev_root = np.zeros((n, 2))
+        self.speed_error = np.zeros(n)
         self.dt = env.control_dt
         self.head = env.body_index("head")
 
@@ -66,47 +66,47 @@ class DirectionTask(Task):
         return task_spec(self.num_envs, self.goal_size)
 
     # ---------------------------------------------------------------- goals
-    def _draw_goals(self, ids: torch.Tensor, first: bool) -> None:
-        n, g = len(ids), self.generator
-        fresh = torch.ones(n, dtype=torch.bool) if first else torch.rand(n, generator=g) < UNIFORM_PROB
-        turned = wrap_angle(self.angle[ids] + uniform(n, -MAX_TURN, MAX_TURN, g))
-        angle = torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned)
-        nudged = (self.speed[ids] + uniform(n, -SPEED_STEP, SPEED_STEP, g)).clamp(*SPEED_RANGE)
-        speed = torch.where(fresh, uniform(n, *SPEED_RANGE, g), nudged)
-        self.set_goal(ids, angle, torch.where(torch.rand(n, generator=g) < STOP_PROB, torch.zeros_like(speed), speed))
+    def _draw_goals(self, ids: np.ndarray, first: bool) -> None:
+        n = len(ids)
+        if first:
+            angle, speed = self.uniform(n, -math.pi, math.pi), self.uniform(n, *SPEED_RANGE)
+        else:
+            fresh = self.rand(n) < UNIFORM_PROB
+            turned = wrap_angle(self.angle[ids] + self.uniform(n, -MAX_TURN, MAX_TURN))
+            angle = np.where(fresh, self.uniform(n, -math.pi, math.pi), turned)
+            nudged = np.clip(self.speed[ids] + self.uniform(n, -SPEED_STEP, SPEED_STEP), *SPEED_RANGE)
+            speed = np.where(fresh, self.uniform(n, *SPEED_RANGE), nudged)
+        self.set_goal(ids, angle, np.where(self.rand(n) < STOP_PROB, 0.0, speed))
 
-    def set_goal(self, ids: torch.Tensor, angle: torch.Tensor, speed: torch.Tensor) -> None:
+    def set_goal(self, ids: np.ndarray, angle, speed) -> None:
         """Give envs ids a new target (world yaw, m/s) and open a new success segment."""
-        self.angle[ids] = torch.as_tensor(angle, dtype=torch.float64)
-        self.direction[ids] = torch.stack((torch.cos(self.angle[ids]), torch.sin(self.angle[ids])), dim=-1)
-        self.speed[ids] = torch.as_tensor(speed, dtype=torch.float64)
+        self.angle[ids] = angle
+        self.direction[ids] = np.stack((np.cos(self.angle[ids]), np.sin(self.angle[ids])), axis=-1)
+        self.speed[ids] = speed
         self.tracker.start(ids, SEGMENT_STEPS)
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self._draw_goals(env_ids, first=True)
         self.prev_root[env_ids] = ctx.bodies.pos[env_ids, 0, :2]
         self.speed_error[env_ids] = 0.0
 
-    def _on_goal_change(self, ids: torch.Tensor) -> None:
+    def _on_goal_change(self, ids: np.ndarray) -> None:
         self._draw_goals(ids, first=False)
 
     # --------------------------------------------------------- per step
-    def reward(self, ctx: StepContext) -> torch.Tensor:
+    def reward(self, ctx: StepContext) -> np.ndarray:
         root = ctx.bodies.pos[:, 0, :2]
         velocity = (root - self.prev_root) / self.dt
-        self.prev_root = root.clone()
+        self.prev_root = root.copy()
         reward, self.speed_error = direction_reward(velocity, self.direction, self.speed)
-        return reward.float()
+        return reward
 
-    def success_condition(self, ctx: StepContext) -> torch.Tensor:
-        return self.speed_error.abs() <= SPEED_TOLERANCE
+    def success_condition(self, ctx: StepContext) -> np.ndarray:
+        return np.abs(self.speed_error) <= SPEED_TOLERANCE
 
-    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        self.tracker.record(self.success_condition(ctx))
-        due = self.tracker.due()
-        success, valid = self.tracker.close(due | ended)
-        change = (due & ~ended).nonzero().squeeze(-1)
-        if len(change):
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        success, valid, change = self.tracker.advance(self.success_condition(ctx), ended)
+        if change.size:
             self._on_goal_change(change)
         return success, valid
 
@@ -114,15 +114,15 @@ class DirectionTask(Task):
         from tasktokens.envs.render import arrow
 
         start = self.env.sim.xpos[env_id, 1] * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.05]
-        direction = [*self.direction[env_id].tolist(), 0.0]
+        direction = [*self.direction[env_id], 0.0]
         return [arrow(start, direction, 0.3 * float(self.speed[env_id]), (0.1, 0.9, 0.2, 1))]
 
-    def goal(self, ctx: StepContext) -> torch.Tensor:
-        return torch.cat((ctx.to_heading_frame(self.direction), self.speed.unsqueeze(-1)), dim=-1)
+    def goal(self, ctx: StepContext) -> np.ndarray:
+        return np.concatenate((ctx.to_heading_frame(self.direction), self.speed[:, None]), axis=-1)
 
     def observe(self, ctx: StepContext) -> dict:
         return {
-            keys.TASK_GOAL: self.goal(ctx).float(),
+            keys.TASK_GOAL: self.goal(ctx).astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
-            keys.TASK_ERROR: self.speed_error.abs().float().unsqueeze(-1),
+            keys.TASK_ERROR: np.abs(self.speed_error).astype(np.float32)[:, None],
         }

@@ -14,7 +14,7 @@ fall. Success (one window per episode): the jump is longer than 1.5 m.
 from __future__ import annotations
 
 import mujoco
-import torch
+import numpy as np
 from torchrl.data import Composite
 
 from tasktokens import keys
@@ -50,49 +50,49 @@ class LongJumpTask(Task):
         self.foot_geoms = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FOOT_GEOMS]
         self.sim = env.sim
         self.dt = env.control_dt
-        self.prev_distance = torch.zeros(n, dtype=torch.float64)
-        self.jump_length = torch.zeros(n, dtype=torch.float64)
-        self.landed = torch.zeros(n, dtype=torch.bool)
-        self.left_corridor = torch.zeros(n, dtype=torch.bool)
+        self.prev_distance = np.zeros(n)
+        self.jump_length = np.zeros(n)
+        self.landed = np.zeros(n, dtype=bool)
+        self.left_corridor = np.zeros(n, dtype=bool)
 
     def observation_spec(self) -> Composite:
         return task_spec(self.num_envs, 4)
 
-    def _distance(self, ctx: StepContext) -> torch.Tensor:
+    def _distance(self, ctx: StepContext) -> np.ndarray:
         root = ctx.bodies.pos[:, 0]
-        return torch.stack((GOAL_X - root[:, 0], -root[:, 1]), -1).norm(dim=-1)
+        return np.hypot(GOAL_X - root[:, 0], root[:, 1])
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self.prev_distance[env_ids] = self._distance(ctx)[env_ids]
         self.jump_length[env_ids] = 0.0
         self.landed[env_ids] = False
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
+    def reward(self, ctx: StepContext) -> np.ndarray:
         pos = ctx.bodies.pos
         distance = self._distance(ctx)
-        progress = (self.prev_distance - distance).clamp(0.0, 1.0)
+        progress = np.clip(self.prev_distance - distance, 0.0, 1.0)
         self.prev_distance = distance
         past_line = (pos[:, self.feet, 0] > LINE_X).any(-1)
-        touching = torch.from_numpy(self.sim.lowest_box_corner(self.foot_geoms) < CONTACT_HEIGHT)
+        touching = self.sim.lowest_box_corner(self.foot_geoms) < CONTACT_HEIGHT
         landing = past_line & touching & ~self.landed
-        self.jump_length = torch.where(landing, pos[:, :, 0].mean(-1) - LINE_X, self.jump_length)
+        self.jump_length = np.where(landing, pos[:, :, 0].mean(-1) - LINE_X, self.jump_length)
         self.landed |= landing
-        self.left_corridor = pos[:, 0, 1].abs() > CORRIDOR_HALF_WIDTH
+        self.left_corridor = np.abs(pos[:, 0, 1]) > CORRIDOR_HALF_WIDTH
         reward = progress + 0.01 * ctx.bodies.lin_vel[:, 0, 0] + 0.1 * pos[:, 0, 2] * past_line
-        return (reward + 30.0 * self.jump_length * landing).float()
+        return reward + 30.0 * self.jump_length * landing
 
-    def terminated(self, ctx: StepContext) -> torch.Tensor:
+    def terminated(self, ctx: StepContext) -> np.ndarray:
         return self.landed | self.left_corridor
 
-    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ended & self.landed & (self.jump_length > SUCCESS_LENGTH), ended
 
     def observe(self, ctx: StepContext) -> dict:
         root = ctx.bodies.pos[:, 0]
-        to_goal = torch.stack((GOAL_X - root[:, 0], -root[:, 1], -root[:, 2]), -1)
-        goal = torch.cat((ctx.to_heading_frame(to_goal), (LINE_X - root[:, 0]).unsqueeze(-1)), -1)
+        to_goal = np.stack((GOAL_X - root[:, 0], -root[:, 1], -root[:, 2]), -1)
+        goal = np.concatenate((ctx.to_heading_frame(to_goal), (LINE_X - root[:, 0])[:, None]), -1)
         return {
-            keys.TASK_GOAL: goal.float(),
+            keys.TASK_GOAL: goal.astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
-            keys.TASK_ERROR: self.jump_length.float().unsqueeze(-1),
+            keys.TASK_ERROR: self.jump_length.astype(np.float32)[:, None],
         }

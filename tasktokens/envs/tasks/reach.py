@@ -8,12 +8,13 @@ next change, the hand stays within 0.2 m.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, uniform
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 from tasktokens.envs.tasks.segments import SegmentTracker
 
 SEGMENT_STEPS = (90, 119)
@@ -31,51 +32,51 @@ class ReachTask(Task):
         super().bind(env)
         n = self.num_envs
         self.tracker = SegmentTracker(n, GRACE_STEPS)
-        self.target = torch.zeros(n, 3, dtype=torch.float64)
-        self.distance = torch.zeros(n, dtype=torch.float64)
+        self.target = np.zeros((n, 3))
+        self.distance = np.zeros(n)
         self.hand = env.body_index(HAND)
         self.head = env.body_index("head")
 
     def observation_spec(self) -> Composite:
         return task_spec(self.num_envs, 3)
 
-    def _draw_targets(self, ids: torch.Tensor, ctx: StepContext) -> None:
-        n, g = len(ids), self.generator
+    def _draw_targets(self, ids: np.ndarray, ctx: StepContext) -> None:
+        n = len(ids)
         root = ctx.bodies.pos[ids, 0]
-        self.target[ids, 0] = root[:, 0] + uniform(n, -OFFSET, OFFSET, g)
-        self.target[ids, 1] = root[:, 1] + uniform(n, -OFFSET, OFFSET, g)
-        self.target[ids, 2] = uniform(n, *HEIGHT, g)
-        lengths = torch.randint(SEGMENT_STEPS[0], SEGMENT_STEPS[1] + 1, (n,), generator=g)
+        self.target[ids, 0] = root[:, 0] + self.uniform(n, -OFFSET, OFFSET)
+        self.target[ids, 1] = root[:, 1] + self.uniform(n, -OFFSET, OFFSET)
+        self.target[ids, 2] = self.uniform(n, *HEIGHT)
+        lengths = torch.randint(SEGMENT_STEPS[0], SEGMENT_STEPS[1] + 1, (n,), generator=self.generator).numpy()
         self.tracker.start(ids, lengths)
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+    def _hand_distance(self, ctx: StepContext) -> np.ndarray:
+        return np.linalg.norm(ctx.bodies.pos[:, self.hand] - self.target, axis=-1)
+
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self._draw_targets(env_ids, ctx)
-        self.distance[env_ids] = (ctx.bodies.pos[env_ids, self.hand] - self.target[env_ids]).norm(dim=-1)
+        self.distance[env_ids] = self._hand_distance(ctx)[env_ids]
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
-        self.distance = (ctx.bodies.pos[:, self.hand] - self.target).norm(dim=-1)
-        return torch.exp(-4 * self.distance**2).float()
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        self.distance = self._hand_distance(ctx)
+        return np.exp(-4 * self.distance**2)
 
-    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        self.tracker.record(self.distance <= TOLERANCE)
-        due = self.tracker.due()
-        success, valid = self.tracker.close(due | ended)
-        change = (due & ~ended).nonzero().squeeze(-1)
-        if len(change):
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        success, valid, change = self.tracker.advance(self.distance <= TOLERANCE, ended)
+        if change.size:
             self._draw_targets(change, ctx)
         return success, valid
 
     def markers(self, env_id: int) -> list:
         from tasktokens.envs.render import sphere
 
-        return [sphere(self.target[env_id].numpy(), 0.06, (1.0, 0.1, 0.1, 1))]
+        return [sphere(self.target[env_id], 0.06, (1.0, 0.1, 0.1, 1))]
 
     def focus(self, env_id: int) -> list:
-        return [self.target[env_id].numpy()]
+        return [self.target[env_id]]
 
     def observe(self, ctx: StepContext) -> dict:
         return {
-            keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.bodies.pos[:, 0]).float(),
+            keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.bodies.pos[:, 0]).astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
-            keys.TASK_ERROR: self.distance.float().unsqueeze(-1),
+            keys.TASK_ERROR: self.distance.astype(np.float32)[:, None],
         }

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 
-import torch
+import numpy as np
 
 from tasktokens.envs.tasks.base import StepContext
-from tasktokens.envs.tasks.common import uniform, wrap_angle
+from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.tasks.direction import MAX_TURN, UNIFORM_PROB, DirectionTask
 
 FACING_TOLERANCE = math.radians(45.0)
@@ -27,40 +27,40 @@ class SteeringTask(DirectionTask):
 
     def bind(self, env) -> None:
         super().bind(env)
-        self.facing = torch.zeros(self.num_envs, dtype=torch.float64)  # target facing, world yaw
-        self.facing_direction = torch.zeros(self.num_envs, 2, dtype=torch.float64)
-        self.facing_error = torch.zeros(self.num_envs, dtype=torch.float64)
+        self.facing = np.zeros(self.num_envs)  # target facing, world yaw
+        self.facing_direction = np.zeros((self.num_envs, 2))
+        self.facing_error = np.zeros(self.num_envs)
 
-    def _draw_goals(self, ids: torch.Tensor, first: bool) -> None:
+    def _draw_goals(self, ids: np.ndarray, first: bool) -> None:
         super()._draw_goals(ids, first)
-        n, g = len(ids), self.generator
-        fresh = torch.ones(n, dtype=torch.bool) if first else torch.rand(n, generator=g) < UNIFORM_PROB
-        turned = wrap_angle(self.facing[ids] + uniform(n, -MAX_TURN, MAX_TURN, g))
-        self.set_facing(ids, torch.where(fresh, uniform(n, -math.pi, math.pi, g), turned))
+        n = len(ids)
+        fresh = np.ones(n, dtype=bool) if first else self.rand(n) < UNIFORM_PROB
+        turned = wrap_angle(self.facing[ids] + self.uniform(n, -MAX_TURN, MAX_TURN))
+        self.set_facing(ids, np.where(fresh, self.uniform(n, -math.pi, math.pi), turned))
 
-    def set_facing(self, ids: torch.Tensor, facing: torch.Tensor) -> None:
+    def set_facing(self, ids: np.ndarray, facing) -> None:
         """Give envs ids a new target facing (world yaw)."""
-        self.facing[ids] = torch.as_tensor(facing, dtype=torch.float64)
-        self.facing_direction[ids] = torch.stack((torch.cos(self.facing[ids]), torch.sin(self.facing[ids])), -1)
+        self.facing[ids] = facing
+        self.facing_direction[ids] = np.stack((np.cos(self.facing[ids]), np.sin(self.facing[ids])), axis=-1)
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         super().reset(env_ids, ctx)
         self.facing_error[env_ids] = 0.0
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
+    def reward(self, ctx: StepContext) -> np.ndarray:
         r_direction = super().reward(ctx)
-        self.facing_error = wrap_angle(ctx.heading - self.facing).abs()
-        return 0.7 * r_direction + 0.3 * torch.cos(self.facing_error).clamp_min(0.0).float()
+        self.facing_error = np.abs(wrap_angle(ctx.heading - self.facing))
+        return 0.7 * r_direction + 0.3 * np.maximum(np.cos(self.facing_error), 0.0)
 
-    def success_condition(self, ctx: StepContext) -> torch.Tensor:
+    def success_condition(self, ctx: StepContext) -> np.ndarray:
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)
 
     def markers(self, env_id: int) -> list:
         from tasktokens.envs.render import arrow
 
         start = self.env.sim.xpos[env_id, 1] + [0.0, 0.0, 0.6]
-        facing = arrow(start, [*self.facing_direction[env_id].tolist(), 0.0], 0.8, (1.0, 0.6, 0.0, 1))
+        facing = arrow(start, [*self.facing_direction[env_id], 0.0], 0.8, (1.0, 0.6, 0.0, 1))
         return [*super().markers(env_id), facing]
 
-    def goal(self, ctx: StepContext) -> torch.Tensor:
-        return torch.cat((super().goal(ctx), ctx.to_heading_frame(self.facing_direction)), dim=-1)
+    def goal(self, ctx: StepContext) -> np.ndarray:
+        return np.concatenate((super().goal(ctx), ctx.to_heading_frame(self.facing_direction)), axis=-1)

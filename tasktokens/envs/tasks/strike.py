@@ -19,13 +19,11 @@ import math
 
 import mujoco
 import numpy as np
-import torch
 from torchrl.data import Composite
 
 from tasktokens import keys
-from tasktokens.envs.rotations import quat_to_matrix
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, uniform
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 
 BOX = "strike_target"
 BOX_HALF_SIZE = (0.2, 0.2, 0.9)
@@ -64,64 +62,56 @@ class StrikeTask(Task):
                for b in names]
         forbidden = [a for a, b in zip(adr, names) if b not in STRIKE_BODIES]
         self._forbidden_adr = np.array(forbidden)
-        self.up_cos = torch.ones(self.num_envs, dtype=torch.float64)
-        self.fallen = torch.zeros(self.num_envs, dtype=torch.bool)
+        self.up_cos = np.ones(self.num_envs)
+        self.fallen = np.zeros(self.num_envs, dtype=bool)
+        self._box_rot = self.sim.batch.bind("xmat").reshape(self.num_envs, -1, 3, 3)[:, self.box_body]
 
     def observation_spec(self) -> Composite:
         return task_spec(self.num_envs, 15)
 
     def focus(self, env_id: int) -> list:
-        return [self.sim.xpos[env_id, self.box_body]]
+        return [self.box_position()[env_id]]
 
-    def reset(self, env_ids: torch.Tensor, ctx: StepContext) -> None:
-        n, g = len(env_ids), self.generator
-        near = torch.rand(n, generator=g) < NEAR_PROB
-        distance = torch.where(near, uniform(n, *NEAR, g), uniform(n, *FAR, g))
-        angle = uniform(n, -math.pi, math.pi, g)
-        yaw = uniform(n, -math.pi, math.pi, g)
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
+        n = len(env_ids)
+        near = self.rand(n) < NEAR_PROB
+        distance = np.where(near, self.uniform(n, *NEAR), self.uniform(n, *FAR))
+        angle, yaw = self.uniform(n, -math.pi, math.pi), self.uniform(n, -math.pi, math.pi)
         root = ctx.bodies.pos[env_ids, 0]
-        pose = torch.stack(
-            (root[:, 0] + distance * torch.cos(angle), root[:, 1] + distance * torch.sin(angle),
-             torch.full((n,), BOX_HALF_SIZE[2], dtype=torch.float64),
-             torch.cos(yaw / 2), torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64),
-             torch.sin(yaw / 2)), -1)
-        ids = env_ids.numpy()
-        self.sim.qpos[ids, self.qpos_adr : self.qpos_adr + 7] = pose.numpy()
-        self.sim.qvel[ids, self.qvel_adr : self.qvel_adr + 6] = 0.0
-        self.sim.forward(ids)
+        pose = np.stack((root[:, 0] + distance * np.cos(angle), root[:, 1] + distance * np.sin(angle),
+                         np.full(n, BOX_HALF_SIZE[2]), np.cos(yaw / 2), np.zeros(n), np.zeros(n), np.sin(yaw / 2)), -1)
+        self.sim.qpos[env_ids, self.qpos_adr : self.qpos_adr + 7] = pose
+        self.sim.qvel[env_ids, self.qvel_adr : self.qvel_adr + 6] = 0.0
+        self.sim.forward(env_ids)
         self.up_cos[env_ids] = 1.0
 
-    def _box(self) -> tuple[torch.Tensor, torch.Tensor]:
-        pos = torch.from_numpy(self.sim.xpos[:, self.box_body])
-        rot = quat_to_matrix(torch.from_numpy(self.sim.xquat[:, self.box_body]))
-        return pos, rot
+    def box_position(self) -> np.ndarray:
+        return self.sim.xpos[:, self.box_body]
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
-        box_pos, box_rot = self._box()
-        self.up_cos = box_rot[:, 2, 2]
-        to_box = box_pos[:, :2] - ctx.bodies.pos[:, 0, :2]
-        toward = to_box / to_box.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        self.up_cos = self._box_rot[:, 2, 2].copy()
+        to_box = self.box_position()[:, :2] - ctx.bodies.pos[:, 0, :2]
+        toward = to_box / np.maximum(np.linalg.norm(to_box, axis=-1, keepdims=True), 1e-6)
         u = (ctx.bodies.lin_vel[:, 0, :2] * toward).sum(-1)
-        approach = torch.where(u > 0, torch.exp(-4 * (1 - u).clamp_min(0) ** 2), torch.zeros_like(u))
-        reward = 0.6 * (1 - self.up_cos).clamp_min(0) + 0.4 * approach
-        return torch.where(self.up_cos < DOWN_COS, torch.ones_like(reward), reward).float()
+        approach = np.where(u > 0, np.exp(-4 * np.maximum(1 - u, 0) ** 2), 0.0)
+        reward = 0.6 * np.maximum(1 - self.up_cos, 0) + 0.4 * approach
+        return np.where(self.up_cos < DOWN_COS, 1.0, reward)
 
-    def terminated(self, ctx: StepContext) -> torch.Tensor:
-        self.fallen = torch.from_numpy(self.env.fallen()[:, 0])
-        return self.fallen | torch.from_numpy((self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1))
+    def terminated(self, ctx: StepContext) -> np.ndarray:
+        self.fallen = self.env.fallen()[:, 0]
+        return self.fallen | (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)
 
-    def update(self, ctx: StepContext, ended: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ended & (self.up_cos < DOWN_COS) & ~self.fallen, ended
 
     def observe(self, ctx: StepContext) -> dict:
-        box_pos, box_rot = self._box()
-        rel = torch.cat((box_pos[:, :2] - ctx.bodies.pos[:, 0, :2], box_pos[:, 2:]), -1)
-        axes = torch.stack((box_rot[..., 0], box_rot[..., 2]), 1)  # box x and z axes, world
-        qvel = torch.from_numpy(self.sim.qvel[:, self.qvel_adr : self.qvel_adr + 6])
-        ang_world = (box_rot @ qvel[:, 3:].unsqueeze(-1)).squeeze(-1)  # free joints: local angular velocity
-        vectors = torch.stack((rel, axes[:, 0], axes[:, 1], qvel[:, :3], ang_world), 1)
+        box_pos, box_rot = self.box_position(), self._box_rot
+        rel = np.concatenate((box_pos[:, :2] - ctx.bodies.pos[:, 0, :2], box_pos[:, 2:]), -1)
+        qvel = self.sim.qvel[:, self.qvel_adr : self.qvel_adr + 6]
+        ang_world = np.einsum("nij,nj->ni", box_rot, qvel[:, 3:])  # free joints: local angular velocity
+        vectors = np.stack((rel, box_rot[..., 0], box_rot[..., 2], qvel[:, :3], ang_world), 1)
         return {
-            keys.TASK_GOAL: ctx.to_heading_frame(vectors).reshape(-1, 15).float(),
+            keys.TASK_GOAL: ctx.to_heading_frame(vectors).reshape(-1, 15).astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
-            keys.TASK_ERROR: self.up_cos.float().unsqueeze(-1),
+            keys.TASK_ERROR: self.up_cos.astype(np.float32)[:, None],
         }

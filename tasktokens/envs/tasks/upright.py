@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import torch
+import numpy as np
 
 from tasktokens.envs.tasks.base import StepContext, Task
 
@@ -12,6 +12,5 @@ class UprightTask(Task):
 
     name = "upright"
 
-    def reward(self, ctx: StepContext) -> torch.Tensor:
-        up_z = ctx.bodies.rot[:, 0, 2, 2]
-        return up_z.clamp_min(0.0).float()
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        return np.maximum(ctx.bodies.rot[:, 0, 2, 2], 0.0)
