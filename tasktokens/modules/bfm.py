@@ -1,0 +1,213 @@
+"""The behavior foundation model: a MaskedMimic-style masked transformer policy (SPEC section 2).
+
+Tokens: the state (never masked), the sparse future targets (11, each with its own visibility),
+text, and any extra tokens (a task token) a caller appends. A transformer encoder with no
+positional embedding reads them; masked tokens are hidden from every query. The output at the state
+token feeds a prior head (mu, logvar of a 64-d latent); during distillation a posterior encoder that
+sees the unmasked future adds a residual to mu. A decoder MLP maps (state, z) to the action mean;
+the policy's log-std is fixed at -2.9. At inference z = mu_prior.
+
+Every size is a BFMConfig field: BFMConfig() is the CPU default, BFMConfig.paper() MaskedMimic's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
+from tasktokens.modules.normalizer import RunningNorm
+from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class BFMConfig:
+    obs_size: int = 223
+    action_size: int = 28
+    width: int = 128
+    layers: int = 3
+    heads: int = 4
+    ffn: int = 256
+    token_hidden: tuple[int, ...] = (256,)
+    latent: int = 64
+    prior_hidden: tuple[int, ...] = (128,)
+    posterior_hidden: tuple[int, ...] = (512, 256)
+    decoder_hidden: tuple[int, ...] = (512, 256)
+    log_std: float = -2.9
+    num_targets: int = NUM_TARGETS
+    target_features: int = TARGET_FEATURES + 2 * ENTRIES  # features plus the slot visibility bits
+    text_features: int = TEXT_FEATURES
+    future_size: int = NUM_TARGETS * (TARGET_FEATURES + 2 * ENTRIES)  # the posterior's unmasked future
+
+    @staticmethod
+    def paper() -> "BFMConfig":
+        """MaskedMimic's sizes: d 512, 4 layers, 4 heads, FFN 1024 (a GPU config)."""
+        return BFMConfig(width=512, layers=4, heads=4, ffn=1024, token_hidden=(256, 256), prior_hidden=(256, 128),
+                         posterior_hidden=(1024, 1024, 1024), decoder_hidden=(1024, 1024, 1024))
+
+    @staticmethod
+    def from_dict(d: dict) -> "BFMConfig":
+        known = {f.name for f in fields(BFMConfig)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"BFM config has unknown fields {sorted(unknown)}")
+        return BFMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+class BehaviorFoundationModel(nn.Module):
+    """(state, prior tokens, extra tokens) -> action mean, through a masked transformer."""
+
+    def __init__(self, config: BFMConfig = BFMConfig()) -> None:
+        super().__init__()
+        c = self.config = config
+        self.state_tokens = TokenEncoder(c.obs_size, c.width, c.token_hidden)
+        self.target_tokens = TokenEncoder(c.target_features, c.width, c.token_hidden)
+        self.text_tokens = TokenEncoder(c.text_features, c.width, c.token_hidden)
+        self.sequence = TokenSequence()
+        layer = nn.TransformerEncoderLayer(c.width, c.heads, c.ffn, dropout=0.0, batch_first=True)
+        self.transformer = nn.TransformerEncoder(layer, c.layers, enable_nested_tensor=False)
+        self.prior_mu = mlp([c.width, *c.prior_hidden, c.latent])
+        self.prior_logvar = mlp([c.width, *c.prior_hidden, c.latent])
+        self.posterior = mlp([c.obs_size + c.future_size, *c.posterior_hidden, 2 * c.latent])
+        self.posterior_norm = RunningNorm(c.obs_size + c.future_size)
+        self.decoder_norm = RunningNorm(c.obs_size)
+        self.decoder = mlp([c.obs_size + c.latent, *c.decoder_hidden, c.action_size])
+        self.register_buffer("log_std", torch.full((c.action_size,), c.log_std))
+        self._frozen = False
+
+    # ------------------------------------------------------------ tokens
+    def tokens(self, observation: torch.Tensor, targets: torch.Tensor, target_slots: torch.Tensor,
+               target_mask: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor,
+               extra: list[tuple[torch.Tensor, torch.Tensor]] = ()) -> tuple[torch.Tensor, torch.Tensor]:
+        """The token sequence (N, T, d) and its visibility (N, T): state, targets, text, extras."""
+        n = observation.shape[0]
+        state = self.state_tokens(observation).unsqueeze(1)
+        target_in = torch.cat((targets, target_slots.to(targets.dtype)), dim=-1)
+        groups = [
+            (state, torch.ones(n, 1, dtype=torch.bool, device=observation.device)),
+            (self.target_tokens(target_in), target_mask),
+            (self.text_tokens(text).unsqueeze(1), text_mask),
+            *extra,
+        ]
+        return self.sequence(groups)
+
+    def prior(self, tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, logvar) of the latent, read at the state token (index 0)."""
+        feature = self.transformer(tokens, src_key_padding_mask=~visible)[:, 0]  # True = ignored there
+        return self.prior_mu(feature), self.prior_logvar(feature)
+
+    def decode(self, observation: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.decoder(torch.cat((self.decoder_norm(observation), z), dim=-1))
+
+    def posterior_residual(self, observation: torch.Tensor, future: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu_e, logvar_e) from the state and the unmasked future (distillation only)."""
+        out = self.posterior(self.posterior_norm(torch.cat((observation, future), dim=-1)))
+        return out.chunk(2, dim=-1)
+
+    def forward(self, observation: torch.Tensor, targets: torch.Tensor, target_slots: torch.Tensor,
+                target_mask: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor,
+                extra_tokens: torch.Tensor | None = None, extra_mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Action mean with z = mu_prior; extra_tokens (N, k, d) join the sequence (a task token),
+        visible where extra_mask (N, k) is True (all of them by default)."""
+        extra = []
+        if extra_tokens is not None:
+            if extra_mask is None:
+                extra_mask = torch.ones(extra_tokens.shape[:2], dtype=torch.bool, device=extra_tokens.device)
+            extra = [(extra_tokens, extra_mask)]
+        mu, _ = self.prior(*self.tokens(observation, targets, target_slots, target_mask, text, text_mask, extra))
+        return self.decode(observation, mu)
+
+    # ------------------------------------------------------------ freezing
+    def freeze(self) -> "BehaviorFoundationModel":
+        """Parameters fixed, normalisers fixed, eval mode kept even under .train(); gradients
+        still flow through the model to its inputs (no no_grad anywhere)."""
+        for p in self.parameters():
+            p.requires_grad_(False)
+        for m in self.modules():
+            if isinstance(m, RunningNorm):
+                m.frozen = True
+        self._frozen = True
+        return self.eval()
+
+    @property
+    def frozen(self) -> bool:
+        return self._frozen
+
+    def train(self, mode: bool = True) -> "BehaviorFoundationModel":
+        return super().train(mode and not self._frozen)
+
+
+# ---------------------------------------------------------------- checkpoints
+def content_hash(model: BehaviorFoundationModel) -> str:
+    """sha256 of the config and every tensor of the state_dict: names a BFM exactly."""
+    digest = hashlib.sha256(json.dumps(asdict(model.config), sort_keys=True).encode())
+    for name, tensor in sorted(model.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | None = None) -> str:
+    """Write config, weights (normaliser statistics included), metrics and the content hash."""
+    record = {
+        "format_version": FORMAT_VERSION,
+        "config": asdict(model.config),
+        "state_dict": model.state_dict(),
+        "metrics": metrics or {},
+        "hash": content_hash(model),
+    }
+    buffer = io.BytesIO()
+    torch.save(record, buffer)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(f"{path}.tmp")
+    tmp.write_bytes(buffer.getvalue())
+    tmp.replace(path)  # never leave a half-written checkpoint
+    return record["hash"]
+
+
+def default_bfm_path() -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("tasktokens") / "data" / "bfm" / "bfm.pt"))
+
+
+def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFoundationModel:
+    """Load a BFM checkpoint (default: the shipped one), checked, and frozen unless asked not to.
+
+    Refuses, naming the problem, a missing file, a file that is not a BFM checkpoint, another format
+    version, a config this code cannot build, weights that do not fit the config, and contents whose
+    hash does not match the one recorded (a corrupted or edited file).
+    """
+    path = Path(path) if path is not None else default_bfm_path()
+    if not path.exists():
+        raise FileNotFoundError(f"no BFM checkpoint at {path}" + (
+            " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain)" if path == default_bfm_path() else ""))
+    try:
+        record = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise ValueError(f"{path} is not a readable BFM checkpoint (corrupted or not a torch file): {e}") from e
+    if not isinstance(record, dict) or "format_version" not in record:
+        raise ValueError(f"{path} is not a BFM checkpoint (no format_version)")
+    if record["format_version"] != FORMAT_VERSION:
+        raise ValueError(f"{path} has BFM format version {record['format_version']}; this code reads {FORMAT_VERSION}")
+    config = BFMConfig.from_dict(record["config"])
+    model = BehaviorFoundationModel(config)
+    try:
+        model.load_state_dict(record["state_dict"], strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"{path}: weights do not match its config: {e}") from e
+    if content_hash(model) != record.get("hash"):
+        raise ValueError(f"{path}: content hash mismatch: the file is corrupted or was edited")
+    model.metrics = record.get("metrics", {})
+    return model.freeze() if frozen else model
+
+
+__all__ = ["BFMConfig", "BehaviorFoundationModel", "content_hash", "load_bfm", "save_bfm"]
