@@ -225,7 +225,8 @@ class HumanoidEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         ids = self.reset_ids(tensordict)
         if ids.size:
-            qpos, qvel = self._initial_state(ids.size)
+            states = self.task.initial_states(ids)
+            qpos, qvel = states if states is not None else self._initial_state(ids.size)
             self.set_state(ids, qpos, qvel)
             self.episode_step[ids] = 0
             self.task.reset(ids, self._context(None))
@@ -258,9 +259,10 @@ class HumanoidEnv(EnvBase):
         terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1)
         if self.terminate_on_fall:
             terminated |= self.fallen()
-        truncated = np.zeros_like(terminated)
+        truncated = self.task.truncated(ctx).reshape(self.num_envs, 1)
         if self.max_episode_steps is not None:
-            truncated = (self.episode_step >= self.max_episode_steps)[:, None] & ~terminated
+            truncated = truncated | (self.episode_step >= self.max_episode_steps)[:, None]
+        truncated = truncated & ~terminated
         success = tuple(s.reshape(self.num_envs, 1) for s in self.task.update(ctx, (terminated | truncated)[:, 0]))
         return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 

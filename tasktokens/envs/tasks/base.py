@@ -77,6 +77,11 @@ class Task:
         """Spec of the entries `observe` writes (batch dims included)."""
         return Composite(shape=(self.num_envs,))
 
+    def initial_states(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(qpos, qvel) of the humanoid to start envs env_ids from, world frame, or None to let the
+        env draw them (standing pose or a MotionLibrary frame, at the origin, random heading)."""
+        return None
+
     def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         """Start new episodes in envs env_ids (sample goals)."""
 
@@ -90,6 +95,10 @@ class Task:
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
         """(N,) bool: task-specific termination (falls are the env's)."""
+        return np.zeros(self.num_envs, dtype=bool)
+
+    def truncated(self, ctx: StepContext) -> np.ndarray:
+        """(N,) bool: the task's own time limit (a reference clip that ends), beside the env's."""
         return np.zeros(self.num_envs, dtype=bool)
 
     def markers(self, env_id: int) -> list:

@@ -1,0 +1,141 @@
+"""Tracking: follow a reference clip of the MotionLibrary (stage 1 of BFM pretraining, SPEC section 2).
+
+Episodes start on a reference frame (reference-state initialisation), clips drawn by their length
+times their recent failure rate (plus a floor), so that hard clips come up more often. The goal is
+the full-body reference at FUTURE_STEPS steps ahead: per body, its target position relative to its
+current one and its target rotation relative to its current one (tan-norm), in the heading frame.
+
+Reward, DeepMimic-style: 0.5 exp(-100 mean |dp|^2) + 0.3 exp(-2 mean angle^2) + 0.1 exp(-0.5 mean
+|dv|^2) + 0.1 exp(-0.1 mean |dw|^2) + 0.2 exp(-100 dz_root^2), over the 15 bodies. An episode
+terminates when a body drifts more than 0.25 m from its reference, and is truncated when the clip
+ends. Success (one window per episode): the episode reached its clip's end or the time limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchrl.data import Composite
+
+from tasktokens import keys
+from tasktokens.envs.motion import MotionLibrary
+from tasktokens.envs.rotations import quat_to_matrix
+from tasktokens.envs.tasks.base import StepContext, Task
+from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+
+FUTURE_STEPS = (1, 3, 10)
+DRIFT = 0.25
+WEIGHTS = {"pos": (0.5, 100.0), "rot": (0.3, 2.0), "lin_vel": (0.1, 0.5), "ang_vel": (0.1, 0.1), "height": (0.2, 100.0)}
+FAILURE_FLOOR = 0.05  # every clip keeps some probability
+FAILURE_DECAY = 0.99  # per finished episode of that clip
+
+
+def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (rad) between rotation matrices a and b (..., 3, 3)."""
+    cos = (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+class TrackingTask(Task):
+    """Follow MotionLibrary clips. Args: motion: the library (default: the shipped core set)."""
+
+    name = "tracking"
+
+    def __init__(self, motion: MotionLibrary | None = None) -> None:
+        self.motion = motion
+
+    def bind(self, env) -> None:
+        super().bind(env)
+        if self.motion is None:
+            self.motion = env.motion if env.motion is not None else MotionLibrary()
+        n = self.num_envs
+        self.dt = env.control_dt
+        self.head = env.body_index("head")
+        self.clip = np.zeros(n, dtype=np.int64)
+        self.start_time = np.zeros(n)
+        self.lift = np.zeros(n)  # reference-state poses raised clear of the floor; the reference too
+        self.failure = np.full(self.motion.num_clips, 0.5)
+        self.error = np.zeros(n)
+        self.drifted = np.zeros(n, dtype=bool)
+        self.clip_over = np.zeros(n, dtype=bool)
+        self._lengths = self.motion.lengths.numpy()
+
+    def observation_spec(self) -> Composite:
+        return task_spec(self.num_envs, len(FUTURE_STEPS) * self.env.sim.num_bodies * 9)
+
+    # ------------------------------------------------------------ episodes
+    def clip_weights(self) -> np.ndarray:
+        return self._lengths * (self.failure + FAILURE_FLOOR)
+
+    def initial_states(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(env_ids)
+        clip = torch.multinomial(torch.from_numpy(self.clip_weights()), n, replacement=True, generator=self.generator)
+        latest = self._lengths[clip.numpy()] - (max(FUTURE_STEPS) + 1) * self.dt
+        times = self.rand(n) * np.maximum(latest, 0.0)
+        qpos, qvel, lowest = (x.numpy() for x in self.motion.pose(clip, torch.from_numpy(times)))
+        self.clip[env_ids], self.start_time[env_ids] = clip.numpy(), times
+        self.lift[env_ids] = -np.minimum(lowest, 0.0)
+        qpos = qpos.copy()
+        qpos[:, 2] += self.lift[env_ids]
+        return qpos, qvel
+
+    def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
+        self.error[env_ids] = 0.0
+        self.drifted[env_ids] = False
+        self.clip_over[env_ids] = False
+
+    def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
+        """The reference `steps_ahead` steps after now (held at the clip's end), lifted like the start."""
+        times = self.start_time + (self.env.episode_step + steps_ahead) * self.dt
+        ref = self.motion.state(torch.from_numpy(self.clip), torch.from_numpy(np.minimum(times, self._lengths[self.clip])))
+        pos = ref.body_pos.numpy()
+        pos[..., 2] += self.lift[:, None]
+        return {"pos": pos, "rot": quat_to_matrix(ref.body_quat).numpy(),
+                "lin_vel": ref.body_lin_vel.numpy(), "ang_vel": ref.body_ang_vel.numpy()}
+
+    # ------------------------------------------------------------ per step
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        ref = self._reference(0)
+        b = ctx.bodies
+        dp = np.linalg.norm(b.pos - ref["pos"], axis=-1)
+        self.error = dp.mean(-1)
+        self.drifted = dp.max(-1) > DRIFT
+        terms = {
+            "pos": (dp**2).mean(-1),
+            "rot": (rotation_angle(b.rot, ref["rot"]) ** 2).mean(-1),
+            "lin_vel": (np.linalg.norm(b.lin_vel - ref["lin_vel"], axis=-1) ** 2).mean(-1),
+            "ang_vel": (np.linalg.norm(b.ang_vel - ref["ang_vel"], axis=-1) ** 2).mean(-1),
+            "height": (b.pos[:, 0, 2] - ref["pos"][:, 0, 2]) ** 2,
+        }
+        end = self.start_time + (self.env.episode_step + 1) * self.dt
+        self.clip_over = end > self._lengths[self.clip]
+        return sum(w * np.exp(-c * terms[k]) for k, (w, c) in WEIGHTS.items())
+
+    def terminated(self, ctx: StepContext) -> np.ndarray:
+        return self.drifted.copy()
+
+    def truncated(self, ctx: StepContext) -> np.ndarray:
+        return self.clip_over & ~self.drifted
+
+    def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        limit = self.env.max_episode_steps
+        survived = self.clip_over | (limit is not None and (self.env.episode_step >= limit))
+        survived = survived & ~self.drifted & ~self.env.fallen()[:, 0]
+        clips = self.clip[ended]
+        np.add.at(self.failure, clips, (1 - FAILURE_DECAY) * (~survived[ended] - self.failure[clips]))
+        return ended & survived, ended
+
+    def observe(self, ctx: StepContext) -> dict:
+        b = ctx.bodies
+        n, nb = b.pos.shape[:2]
+        parts = []
+        for k in FUTURE_STEPS:
+            ref = self._reference(k)
+            rel_rot = np.swapaxes(b.rot, -1, -2) @ ref["rot"]
+            parts += [ctx.to_heading_frame(ref["pos"] - b.pos), rel_rot[..., 0], rel_rot[..., 2]]
+        goal = np.concatenate(parts, axis=-1).reshape(n, -1)
+        return {
+            keys.TASK_GOAL: goal.astype(np.float32),
+            TASK_BODY_POS: head_and_pelvis(ctx, self.head),
+            keys.TASK_ERROR: self.error.astype(np.float32)[:, None],
+        }

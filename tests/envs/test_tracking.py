@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+import torch
+
+from tasktokens import keys
+from tasktokens.envs import HumanoidEnv, make_env
+from tasktokens.envs.tasks import TrackingTask
+from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS
+
+
+def _env(motion, n=3):
+    env = HumanoidEnv(TrackingTask(motion), num_envs=n, reset_mode="motion", motion=motion, seed=0)
+    env.reset()
+    return env
+
+
+def _put_on_reference(env):
+    task = env.task
+    qpos, qvel, _ = (x.numpy() for x in task.motion.pose(torch.from_numpy(task.clip), torch.from_numpy(task.start_time)))
+    qpos = qpos.copy()
+    qpos[:, 2] += task.lift
+    env.set_state(np.arange(env.num_envs), qpos, qvel)
+    return qpos, qvel
+
+
+def test_starts_on_the_reference_and_scores_the_full_reward_there(motion):
+    env = _env(motion)
+    qpos, qvel = _put_on_reference(env)
+    np.testing.assert_allclose(env.sim.qpos[:, :35], qpos)
+    ctx = env._context(np.zeros((3, 28)))
+    reward = env.task.reward(ctx)
+    np.testing.assert_allclose(reward, 1.2, atol=1e-3)  # the five terms' weights sum to 1.2
+    assert not env.task.terminated(ctx).any() and env.task.error.max() < 2e-3  # frames are interpolated
+
+
+def test_drifting_a_body_terminates(motion):
+    env = _env(motion)
+    qpos, qvel = _put_on_reference(env)
+    qpos[1, 0] += DRIFT + 0.05
+    env.set_state(np.arange(3), qpos, qvel)
+    ctx = env._context(np.zeros((3, 28)))
+    env.task.reward(ctx)
+    assert env.task.terminated(ctx).tolist() == [False, True, False]
+
+
+def test_goal_is_the_relative_future_reference(motion):
+    env = make_env("tracking", 4, seed=0, motion=motion)
+    td = env.reset()
+    assert td[keys.TASK_GOAL].shape == (4, len(FUTURE_STEPS) * 15 * 9)
+
+
+def test_clips_that_fail_are_drawn_more_often(motion):
+    env = _env(motion, n=8)
+    task = env.task
+    before = task.clip_weights() / task.clip_weights().sum()
+    task.clip[:] = 0
+    for _ in range(50):
+        task.drifted[:] = True
+        task.update(env._context(None), np.ones(8, dtype=bool))
+    after = task.clip_weights() / task.clip_weights().sum()
+    assert after[0] > before[0]
+
+
+def test_episode_ends_with_the_clip(motion):
+    env = make_env("tracking", 2, seed=0, motion=motion, fall_height=0.0)
+    env.reset()
+    task = env.base_env.task
+    task.start_time[:] = task._lengths[task.clip] - 2.5 * task.dt  # two steps left
+    task.drifted[:] = False
+    ctx = env.base_env._context(np.zeros((2, 28)))
+    env.base_env.episode_step[:] = 2
+    task.reward(ctx)
+    assert task.clip_over.all()
+    task.drifted[:] = [False, True]
+    assert task.truncated(ctx).tolist() == [True, False]  # a drift is a termination, not a time-out
