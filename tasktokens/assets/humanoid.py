@@ -148,11 +148,12 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
     children: dict[str, list[Body]] = {}
     for b in BODIES[1:]:
         children.setdefault(b.parent, []).append(b)
-    actuators = "\n".join(
+    by_name = {b.name: b for b in BODIES}
+    actuators = "\n".join(  # in MuJoCo's joint order, so action i drives hinge qpos[7 + i]
         f'    <position name="{j.name}" joint="{j.name}" kp="{j.kp:g}" kv="{j.kp / 10:g}" '
         f'forcerange="{-j.kp / 2:g} {j.kp / 2:g}" ctrllimited="false"/>'
-        for b in BODIES
-        for j in b.joints
+        for name in _tree_order(BODIES[0], children)
+        for j in by_name[name].joints
     )
     sensors = "\n".join(
         f'    <{kind} name="{name}_{kind}" objtype="xbody" objname="{name}"/>'

@@ -130,6 +130,14 @@ class HumanoidEnv(EnvBase):
             return self.model.nq, self.model.nv
         return int(self.model.jnt_qposadr[extra[0]]), int(self.model.jnt_dofadr[extra[0]])
 
+    def action_offset_scale(self) -> tuple[np.ndarray, np.ndarray]:
+        """PD target = offset + scale * action, per actuator (copies)."""
+        return self._action_offset.copy(), self._action_scale.copy()
+
+    def actuated_qpos(self) -> np.ndarray:
+        """qpos index of the hinge each actuator drives (7, 8, ... : actuators follow the joints)."""
+        return self.model.jnt_qposadr[self.model.actuator_trnid[:, 0]].copy()
+
     def body_index(self, name: str) -> int:
         """Index of a humanoid body in the (N, bodies, ...) kinematics tensors."""
         try:

@@ -76,3 +76,9 @@ def test_spec_is_editable_for_task_bodies():
     model = spec.compile()
     assert model.nbody == 17 and model.nq == 42
     assert "<mujoco" in humanoid_xml()
+
+
+def test_actuators_follow_the_joint_order(model):
+    """Action i drives the hinge at qpos[7 + i], so actions line up with qpos and the clips."""
+    for a in range(model.nu):
+        assert model.jnt_qposadr[model.actuator_trnid[a, 0]] == 7 + a

@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torchrl.data import Composite
+from torchrl.data import Composite, Unbounded
 
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary
 from tasktokens.envs.rotations import quat_to_matrix
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+
+REF_ACTION = (keys.TASK, "ref_action")  # the action whose PD targets are the next reference pose
 
 FUTURE_STEPS = (1, 3, 10)
 DRIFT = 0.25
@@ -59,9 +61,13 @@ class TrackingTask(Task):
         self.drifted = np.zeros(n, dtype=bool)
         self.clip_over = np.zeros(n, dtype=bool)
         self._lengths = self.motion.lengths.numpy()
+        self._offset, self._scale = env.action_offset_scale()
+        self._actuated = env.actuated_qpos()
 
     def observation_spec(self) -> Composite:
-        return task_spec(self.num_envs, len(FUTURE_STEPS) * self.env.sim.num_bodies * 9)
+        spec = task_spec(self.num_envs, len(FUTURE_STEPS) * self.env.sim.num_bodies * 9)
+        spec[REF_ACTION] = Unbounded((self.num_envs, self.env.model.nu))
+        return spec
 
     # ------------------------------------------------------------ episodes
     def clip_weights(self) -> np.ndarray:
@@ -125,6 +131,13 @@ class TrackingTask(Task):
         np.add.at(self.failure, clips, (1 - FAILURE_DECAY) * (~survived[ended] - self.failure[clips]))
         return ended & survived, ended
 
+    def reference_action(self) -> np.ndarray:
+        """(N, nu): the action whose PD targets are the reference hinge angles one step ahead, so a
+        policy can act as a residual on it (outside [-1, 1] where the pose needs it)."""
+        times = self.start_time + (self.env.episode_step + 1) * self.dt
+        qpos, _, _ = self.motion.pose(torch.from_numpy(self.clip), torch.from_numpy(np.minimum(times, self._lengths[self.clip])))
+        return (qpos[:, self._actuated].numpy() - self._offset) / self._scale
+
     def observe(self, ctx: StepContext) -> dict:
         b = ctx.bodies
         n, nb = b.pos.shape[:2]
@@ -138,4 +151,5 @@ class TrackingTask(Task):
             keys.TASK_GOAL: goal.astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
             keys.TASK_ERROR: self.error.astype(np.float32)[:, None],
+            REF_ACTION: self.reference_action().astype(np.float32),
         }
