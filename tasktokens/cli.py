@@ -73,6 +73,24 @@ def _bench(args: argparse.Namespace) -> None:
         print(f"wrote {args.results}")
 
 
+def _pretrain_expert(args: argparse.Namespace) -> None:
+    import torch
+
+    from tasktokens.envs import make_env
+    from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
+    from tasktokens.training.ppo import PPOConfig, train_ppo
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    env = make_env("tracking", args.envs, seed=args.seed)
+    hidden = tuple(args.hidden)
+    actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
+    config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
+                       minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
+    result = train_ppo(env, actor, critic, config, args.run_dir, resume=not args.restart)
+    print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -85,6 +103,19 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tasks", type=_tasks, default=(), help="instead: each task's env rate vs the plain env, "
                    "at the first of --sizes, e.g. direction,steering,reach")
     p.set_defaults(func=_bench)
+    p = sub.add_parser("pretrain-expert", help="stage 1 of BFM pretraining: the tracking expert, by PPO")
+    p.add_argument("--run-dir", default="runs/expert")
+    p.add_argument("--frames", type=int, default=30_000_000)
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--horizon", type=int, default=32, help="steps per env per rollout")
+    p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--minibatch", type=int, default=512)
+    p.add_argument("--hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--checkpoint-minutes", type=float, default=3.0)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    p.set_defaults(func=_pretrain_expert)
     args = parser.parse_args(argv)
     args.func(args)
 

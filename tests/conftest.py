@@ -2,6 +2,8 @@ import os
 
 import pytest
 
+from tasktokens.envs import MotionLibrary
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _run_outside_the_repo(tmp_path_factory):
@@ -10,3 +12,9 @@ def _run_outside_the_repo(tmp_path_factory):
     os.chdir(tmp_path_factory.mktemp("run"))
     yield
     os.chdir(cwd)
+
+
+@pytest.fixture(scope="session")
+def motion():
+    """The shipped motion library, loaded once for the whole run."""
+    return MotionLibrary()

@@ -1,0 +1,66 @@
+"""The full-body tracking expert of BFM pretraining (stage 1): an MLP residual on the reference pose.
+
+The expert sees the state, the full-body future reference (("task", "goal")) and the action whose PD
+targets are the next reference pose (("task", "ref_action")); its mean is that action plus an MLP
+correction, and its exploration noise a learned state-independent log-std.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+from tasktokens import keys
+from tasktokens.envs.tasks.tracking import REF_ACTION
+from tasktokens.modules.normalizer import RunningNorm
+from tasktokens.modules.tokenizers import mlp
+
+EXPERT_INPUTS = [keys.OBSERVATION, keys.TASK_GOAL]
+
+
+class ResidualGaussian(nn.Module):
+    """(observation, goal, reference action) -> (loc, scale)."""
+
+    def __init__(self, in_size: int, action_size: int, hidden: Sequence[int], init_log_std: float) -> None:
+        super().__init__()
+        self.norm = RunningNorm(in_size)
+        self.net = mlp([in_size, *hidden, action_size])
+        nn.init.zeros_(self.net[-1].weight)  # start on the reference pose
+        nn.init.zeros_(self.net[-1].bias)
+        self.log_std = nn.Parameter(torch.full((action_size,), init_log_std))
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor, ref_action: torch.Tensor):
+        loc = ref_action + self.net(self.norm(torch.cat((observation, goal), dim=-1)))
+        return loc, self.log_std.exp().expand_as(loc)
+
+
+def _input_size(env) -> int:
+    spec = env.observation_spec
+    return spec[keys.OBSERVATION].shape[-1] + spec[keys.TASK_GOAL].shape[-1]
+
+
+def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: float = -1.6) -> ProbabilisticActor:
+    """The expert policy for a tracking env; writes action, action_log_prob, loc, scale."""
+    action_size = env.action_spec.shape[-1]
+    module = TensorDictModule(ResidualGaussian(_input_size(env), action_size, hidden, init_log_std),
+                              in_keys=[*EXPERT_INPUTS, REF_ACTION], out_keys=["loc", "scale"])
+    return ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+                              spec=env.full_action_spec_unbatched, return_log_prob=True)
+
+
+class ValueNet(nn.Module):
+    def __init__(self, in_size: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.norm = RunningNorm(in_size)
+        self.net = mlp([in_size, *hidden, 1])
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.net(self.norm(torch.cat((observation, goal), dim=-1)))
+
+
+def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperator:
+    return ValueOperator(ValueNet(_input_size(env), hidden), in_keys=EXPERT_INPUTS)

@@ -1,0 +1,1 @@
+"""Training loops the examples and the CLI call."""

@@ -1,0 +1,133 @@
+"""PPO with torchrl, top to bottom: Collector -> GAE -> replay buffer minibatches -> ClipPPOLoss -> Adam.
+
+Resumable: a checkpoint (networks, optimiser, frame count, config) is written atomically every few
+minutes and at the end; `resume=True` continues from it with the frame count it had.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from torchrl.record.loggers.csv import CSVLogger
+from tqdm import tqdm
+
+from tasktokens import keys
+
+
+@dataclass
+class PPOConfig:
+    total_frames: int = 1_000_000
+    frames_per_batch: int = 2048  # num_envs x steps per rollout
+    epochs: int = 4
+    minibatch: int = 512
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    critic_coeff: float = 0.5
+    lr: float = 3e-4
+    grad_clip: float = 1.0
+    checkpoint_minutes: float = 3.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("total_frames", "frames_per_batch", "epochs", "minibatch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.minibatch > self.frames_per_batch:
+            raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
+
+
+def _save(path: Path, record: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(record, tmp)
+    tmp.replace(path)  # a killed run never leaves a half-written checkpoint
+
+
+def _episode_stats(data: TensorDictBase) -> dict[str, float]:
+    done = data["next", keys.DONE].squeeze(-1)
+    stats = {"reward_per_step": float(data["next", keys.REWARD].mean())}
+    if done.any():
+        stats["episode_reward"] = float(data["next", keys.EPISODE_REWARD][done].mean())
+        stats["episode_length"] = float(data["next", keys.STEP_COUNT][done].float().mean())
+    valid = data["next", keys.SUCCESS_VALID]
+    if valid.any():
+        stats["success"] = float(data["next", keys.SUCCESS][valid].float().mean())
+    return stats
+
+
+def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
+              progress: bool = True) -> dict:
+    """Train actor and critic on env; returns the last logged statistics (plus frames, seconds)."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint = run_dir / "checkpoint.pt"
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_coeff=0.0,
+                       critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
+    optimizer = torch.optim.Adam(loss.parameters(), lr=config.lr)
+    frames = 0
+    if resume and checkpoint.exists():
+        record = torch.load(checkpoint, weights_only=False)
+        actor.load_state_dict(record["actor"])
+        critic.load_state_dict(record["critic"])
+        optimizer.load_state_dict(record["optimizer"])
+        frames = record["frames"]
+    torch.manual_seed(config.seed + frames)
+    gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
+                                    sampler=SamplerWithoutReplacement(), batch_size=config.minibatch)
+    logger = CSVLogger(exp_name="ppo", log_dir=str(run_dir))
+    (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
+    remaining = max(config.total_frames - frames, 0)
+    stats: dict = {}
+    if remaining == 0:
+        return {"frames": frames, "seconds": 0.0}
+    collector = Collector(env, actor, frames_per_batch=config.frames_per_batch, total_frames=remaining,
+                          auto_register_policy_transforms=False)  # a feed-forward policy needs no InitTracker
+    start = last_save = time.perf_counter()
+    bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
+
+    def save() -> None:
+        _save(checkpoint, {"actor": actor.state_dict(), "critic": critic.state_dict(),
+                           "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
+                           "stats": stats})
+
+    try:
+        for data in collector:
+            critic.eval()  # GAE vmaps the critic: no normaliser updates in there
+            with torch.no_grad():
+                gae(data)
+            critic.train()
+            for _ in range(config.epochs):
+                buffer.extend(data.reshape(-1))
+                for batch in buffer:
+                    losses = loss(batch)
+                    total = losses["loss_objective"] + losses["loss_critic"]
+                    optimizer.zero_grad()
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(loss.parameters(), config.grad_clip)
+                    optimizer.step()
+            collector.update_policy_weights_()
+            frames += data.numel()
+            stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
+                     "kl": losses["kl_approx"].item()}
+            for name, value in stats.items():
+                logger.log_scalar(name, value, step=frames)
+            bar.update(data.numel())
+            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items() if k in ("episode_length", "reward_per_step")})
+            if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
+                save()
+                last_save = time.perf_counter()
+    finally:
+        collector.shutdown()
+        bar.close()
+        save()
+    return {**stats, "frames": frames, "seconds": time.perf_counter() - start}

@@ -1,8 +1,0 @@
-import pytest
-
-from tasktokens.envs import MotionLibrary
-
-
-@pytest.fixture(scope="session")
-def motion():
-    return MotionLibrary()

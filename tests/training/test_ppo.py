@@ -1,0 +1,41 @@
+import pytest
+import torch
+
+from tasktokens import keys
+from tasktokens.envs import make_env
+from tasktokens.envs.tasks.tracking import REF_ACTION
+from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
+from tasktokens.training.ppo import PPOConfig, train_ppo
+
+
+@pytest.fixture()
+def tracking_env(motion):
+    return make_env("tracking", 4, seed=0, motion=motion)
+
+
+def test_expert_starts_on_the_reference_action(tracking_env):
+    actor = make_tracking_expert(tracking_env, hidden=(16,))
+    td = actor(tracking_env.reset())
+    torch.testing.assert_close(td["loc"], td[REF_ACTION])
+    assert td["action_log_prob"].shape == (4,)
+
+
+def test_tiny_training_run_checkpoints_and_resumes(tracking_env, tmp_path):
+    actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    before = [p.clone() for p in actor.parameters()]
+    config = PPOConfig(total_frames=256, frames_per_batch=64, minibatch=32, epochs=2)
+    out = train_ppo(tracking_env, actor, critic, config, tmp_path, resume=False, progress=False)
+    assert out["frames"] == 256 and (tmp_path / "checkpoint.pt").exists()
+    assert any(not torch.equal(a, b) for a, b in zip(before, actor.parameters()))  # it trained
+    assert (tmp_path / "ppo" / "scalars").is_dir()  # CSV logs
+    actor2, critic2 = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    longer = PPOConfig(total_frames=384, frames_per_batch=64, minibatch=32, epochs=2)
+    out = train_ppo(tracking_env, actor2, critic2, longer, tmp_path, resume=True, progress=False)
+    assert out["frames"] == 384  # continued from 256, not from 0
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="minibatch"):
+        PPOConfig(frames_per_batch=64, minibatch=128)
+    with pytest.raises(ValueError, match="epochs"):
+        PPOConfig(epochs=0)
