@@ -13,7 +13,6 @@ Every size is a BFMConfig field: BFMConfig() is the CPU default, BFMConfig.paper
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from tasktokens.checkpoints import atomic_save
 from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp
@@ -164,12 +164,7 @@ def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | N
         "metrics": metrics or {},
         "hash": content_hash(model),
     }
-    buffer = io.BytesIO()
-    torch.save(record, buffer)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(f"{path}.tmp")
-    tmp.write_bytes(buffer.getvalue())
-    tmp.replace(path)  # never leave a half-written checkpoint
+    atomic_save(record, path)
     return record["hash"]
 
 

@@ -21,6 +21,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
+from tasktokens.checkpoints import atomic_save
 
 
 @dataclass
@@ -44,12 +45,6 @@ class PPOConfig:
                 raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
-
-
-def _save(path: Path, record: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(record, tmp)
-    tmp.replace(path)  # a killed run never leaves a half-written checkpoint
 
 
 def _episode_stats(data: TensorDictBase) -> dict[str, float]:
@@ -96,9 +91,9 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
 
     def save() -> None:
-        _save(checkpoint, {"actor": actor.state_dict(), "critic": critic.state_dict(),
+        atomic_save({"actor": actor.state_dict(), "critic": critic.state_dict(),
                            "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
-                           "stats": stats})
+                           "stats": stats}, checkpoint)
 
     try:
         for data in collector:
