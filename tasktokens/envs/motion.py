@@ -23,6 +23,7 @@ import torch
 from tasktokens.assets.humanoid import FOOT_GEOMS, humanoid_model
 from tasktokens.envs.rotations import (
     quat_conj,
+    quat_to_matrix_np,
     quat_from_yaw,
     quat_mul,
     quat_slerp,
@@ -185,6 +186,9 @@ class MotionLibrary:
         self._qvel = torch.from_numpy(qvel)
         self._body = {k: getattr(bodies, k).clone() for k in ("pos", "quat", "lin_vel", "ang_vel")}
         self._lowest = torch.from_numpy(lowest_foot_point(sim))
+        self._np = {"qpos": qpos, **{k: v.numpy() for k, v in self._body.items()}}
+        self._np_start, self._np_frames = self.start.numpy(), self.num_frames.numpy()
+        self._np_lengths = self.lengths.numpy()
 
     @property
     def num_clips(self) -> int:
@@ -228,6 +232,31 @@ class MotionLibrary:
         qpos = self._lerp(self._qpos, a, b, alpha)
         qpos[:, 3:7] = quat_slerp(self._qpos[a, 3:7], self._qpos[b, 3:7], alpha)
         return qpos, self._lerp(self._qvel, a, b, alpha), self._lerp(self._lowest, a, b, alpha.squeeze(-1))
+
+    def body_frames(self, clip: np.ndarray, times: np.ndarray) -> dict[str, np.ndarray]:
+        """The reference bodies at the queries, as numpy arrays for per-step use: "pos", "rot"
+        (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...) and the hinge angles "hinges"
+        (n, nq - 7). Rotations blend by normalised lerp, which differs from `state`'s slerp by
+        less than 1e-4 rad between 30 Hz frames."""
+        clip, times = np.asarray(clip, dtype=np.int64), np.asarray(times, dtype=np.float64)
+        length = self._np_lengths[clip]
+        if not np.isfinite(times).all() or (times < 0).any() or (times > length + 1e-9).any():
+            raise ValueError("motion times must lie within [0, clip length]; see MotionLibrary.lengths")
+        frame = times * self.fps
+        i0 = np.minimum(np.floor(frame).astype(np.int64), self._np_frames[clip] - 2)
+        a = self._np_start[clip] + i0
+        w = (frame - i0)[:, None]
+        out = {}
+        for key in ("pos", "lin_vel", "ang_vel"):
+            x = self._np[key]
+            out[key] = x[a] + w[:, None] * (x[a + 1] - x[a])
+        q0, q1 = self._np["quat"][a], self._np["quat"][a + 1]
+        q1 = np.where((q0 * q1).sum(-1, keepdims=True) < 0, -q1, q1)
+        q = q0 + w[:, None] * (q1 - q0)
+        out["rot"] = quat_to_matrix_np(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        hinges = self._np["qpos"][:, 7:]
+        out["hinges"] = hinges[a] + w * (hinges[a + 1] - hinges[a])
+        return out
 
     def state(self, clip: torch.Tensor, times: torch.Tensor) -> MotionState:
         """Reference state of `clip` at `times` seconds (float64), each within [0, length]."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 
@@ -80,3 +81,13 @@ def rotate_z(v: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
 def tan_norm(matrix: torch.Tensor) -> torch.Tensor:
     """6-D rotation features: the rotated x (tangent) and z (normal) axes, as MaskedMimic uses."""
     return torch.cat((matrix[..., :, 0], matrix[..., :, 2]), dim=-1)
+
+
+def quat_to_matrix_np(q: np.ndarray) -> np.ndarray:
+    """numpy twin of quat_to_matrix, for hot paths on small arrays."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return out

@@ -19,7 +19,6 @@ from torchrl.data import Composite, Unbounded
 
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary
-from tasktokens.envs.rotations import quat_to_matrix
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 
@@ -93,11 +92,9 @@ class TrackingTask(Task):
     def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
         """The reference `steps_ahead` steps after now (held at the clip's end), lifted like the start."""
         times = self.start_time + (self.env.episode_step + steps_ahead) * self.dt
-        ref = self.motion.state(torch.from_numpy(self.clip), torch.from_numpy(np.minimum(times, self._lengths[self.clip])))
-        pos = ref.body_pos.numpy()
-        pos[..., 2] += self.lift[:, None]
-        return {"pos": pos, "rot": quat_to_matrix(ref.body_quat).numpy(),
-                "lin_vel": ref.body_lin_vel.numpy(), "ang_vel": ref.body_ang_vel.numpy()}
+        ref = self.motion.body_frames(self.clip, np.minimum(times, self._lengths[self.clip]))
+        ref["pos"][..., 2] += self.lift[:, None]
+        return ref
 
     # ------------------------------------------------------------ per step
     def reward(self, ctx: StepContext) -> np.ndarray:
@@ -134,9 +131,8 @@ class TrackingTask(Task):
     def reference_action(self) -> np.ndarray:
         """(N, nu): the action whose PD targets are the reference hinge angles one step ahead, so a
         policy can act as a residual on it (outside [-1, 1] where the pose needs it)."""
-        times = self.start_time + (self.env.episode_step + 1) * self.dt
-        qpos, _, _ = self.motion.pose(torch.from_numpy(self.clip), torch.from_numpy(np.minimum(times, self._lengths[self.clip])))
-        return (qpos[:, self._actuated].numpy() - self._offset) / self._scale
+        hinges = self._reference(1)["hinges"]
+        return (hinges[:, self._actuated - 7] - self._offset) / self._scale
 
     def observe(self, ctx: StepContext) -> dict:
         b = ctx.bodies
