@@ -237,7 +237,7 @@ class MotionLibrary:
         """The reference bodies at the queries, as numpy arrays for per-step use: "pos", "rot"
         (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...) and the hinge angles "hinges"
         (n, nq - 7). Rotations blend by normalised lerp, which differs from `state`'s slerp by
-        less than 1e-4 rad between 30 Hz frames."""
+        less than 0.01 rad even where a body turns 0.5 rad between two 30 Hz frames (spinkick)."""
         clip, times = np.asarray(clip, dtype=np.int64), np.asarray(times, dtype=np.float64)
         length = self._np_lengths[clip]
         if not np.isfinite(times).all() or (times < 0).any() or (times > length + 1e-9).any():
