@@ -73,9 +73,21 @@ def _bench(args: argparse.Namespace) -> None:
         print(f"wrote {args.results}")
 
 
+def _stop_on_sigterm() -> None:
+    """Turn SIGTERM (what `kill` and session ends send) into SystemExit, so that training loops
+    run their `finally` and write a last checkpoint."""
+    import signal
+
+    def stop(signum, frame):
+        raise SystemExit(f"stopped by signal {signum}")
+
+    signal.signal(signal.SIGTERM, stop)
+
+
 def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
+    _stop_on_sigterm()
     from tasktokens.envs import make_env
     from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
     from tasktokens.training.ppo import PPOConfig, train_ppo

@@ -39,3 +39,28 @@ def test_config_is_checked():
         PPOConfig(frames_per_batch=64, minibatch=128)
     with pytest.raises(ValueError, match="epochs"):
         PPOConfig(epochs=0)
+
+
+@pytest.mark.slow
+def test_a_killed_run_keeps_its_checkpoint(tmp_path):
+    """SIGTERM (what kill and the end of a session send) still writes a last checkpoint."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "tasktokens.cli", "pretrain-expert", "--run-dir", str(run), "--frames", "10000000",
+           "--envs", "4", "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not (run / "ppo" / "scalars").is_dir() or not any((run / "ppo" / "scalars").iterdir()):
+            assert time.time() < deadline and proc.poll() is None, "training never logged a batch"
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    record = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert record["frames"] >= 64
