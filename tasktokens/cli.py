@@ -98,7 +98,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     hidden = tuple(args.hidden)
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
-                       minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
+                       minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
     result = train_ppo(env, actor, critic, config, args.run_dir, resume=not args.restart)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
@@ -123,6 +123,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--minibatch", type=int, default=512)
     p.add_argument("--hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--seed", type=int, default=0)

@@ -1,5 +1,9 @@
 """PPO with torchrl, top to bottom: Collector -> GAE -> replay buffer minibatches -> ClipPPOLoss -> Adam.
 
+Input normalisers (RunningNorm) move only between iterations, from the batch just used: during
+collection and the PPO epochs the networks run in eval mode, so the policy that collected the data
+is exactly the one whose log-probs the first minibatch compares against (ratio 1 at the start).
+
 Resumable: a checkpoint (networks, optimiser, frame count, config) is written atomically every few
 minutes and at the end; `resume=True` continues from it with the frame count it had.
 """
@@ -45,6 +49,16 @@ class PPOConfig:
                 raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
+
+
+@torch.no_grad()
+def _refresh_normalizers(modules, data: TensorDictBase) -> None:
+    """One training-mode pass over the batch, which updates the running statistics only."""
+    flat = data.reshape(-1)
+    for module in modules:
+        module.train()
+        module(flat.clone())
+        module.eval()
 
 
 def _episode_stats(data: TensorDictBase) -> dict[str, float]:
@@ -95,12 +109,11 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                            "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
                            "stats": stats}, checkpoint)
 
+    actor.eval(), critic.eval()  # normalisers fixed while collecting and updating; see the module doc
     try:
         for data in collector:
-            critic.eval()  # GAE vmaps the critic: no normaliser updates in there
             with torch.no_grad():
                 gae(data)
-            critic.train()
             for _ in range(config.epochs):
                 buffer.extend(data.reshape(-1))
                 for batch in buffer:
@@ -110,6 +123,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                     total.backward()
                     torch.nn.utils.clip_grad_norm_(loss.parameters(), config.grad_clip)
                     optimizer.step()
+            _refresh_normalizers((actor, critic), data)
             collector.update_policy_weights_()
             frames += data.numel()
             stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
