@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torchrl.data import Binary, Composite, Unbounded
 
@@ -269,7 +270,35 @@ def strike_prior(task, ctx: PriorState) -> Prior:
     return Prior(frames, prompt=KICK, prompt_on=~approach & ~down)
 
 
-JOINT_PRIORS = {"direction": direction_prior, "steering": steering_prior, "reach": reach_prior, "strike": strike_prior}
+FAR_TARGET_TIME = (0.5, 2.0)  # s ahead: where pretraining puts the far (in-betweening) target
+
+
+def tracking_prior(task, ctx: PriorState) -> Prior:
+    """The reference clip's own future: every conditionable body and the root entry at t+1..t+10
+    and at a far time U(0.5, 2) s ahead (held at the clip's end), all slots shown; distillation
+    hides them at random (training/masking.py)."""
+    n = task.num_envs
+    frames = TargetFrames.hidden(n)
+    dt = task.env.control_dt
+    far = task.uniform(n, *FAR_TARGET_TIME)
+    frames.time = default_times(n, dt=dt)
+    frames.time[:, NEAR_STEPS] = _t(far)
+    bodies = [task.env.body_index(b) for b in CONDITIONABLE_BODIES]
+    now = task.start_time + task.env.episode_step * dt
+    for k in range(NUM_TARGETS):
+        ahead = (k + 1) * dt if k < NEAR_STEPS else far
+        ref = task._reference_at(np.minimum(now + ahead, task._lengths[task.clip]))
+        frames.pos[:, k] = _t(ref["pos"][:, bodies])
+        frames.rot[:, k] = _t(ref["rot"][:, bodies])
+        frames.root_vel[:, k] = _t(ref["lin_vel"][:, 0])
+        frames.root_yaw[:, k] = _t(np.arctan2(ref["rot"][:, 0, 1, 0], ref["rot"][:, 0, 0, 0]))
+    frames.slots[:] = True
+    frames.visible[:] = True
+    return Prior(frames)
+
+
+JOINT_PRIORS = {"direction": direction_prior, "steering": steering_prior, "reach": reach_prior,
+                "strike": strike_prior, "tracking": tracking_prior}
 PRIOR_MODES = ("none", "jc", "text", "jc+text")
 
 

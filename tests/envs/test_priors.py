@@ -157,3 +157,16 @@ def test_check_env_specs_every_task_and_prior_mode(motion, task, mode, num_envs)
     from torchrl.envs.utils import check_env_specs
 
     check_env_specs(make_env(task, num_envs, seed=0, priors=mode, motion=motion), seed=0)
+
+
+def test_tracking_prior_is_the_reference_future(motion):
+    env = make_env("tracking", 4, seed=0, priors="jc", motion=motion).base_env
+    env.reset()
+    task = env.task
+    frames = P.tracking_prior(task, P.PriorState.of(env)).frames
+    assert frames.visible.all() and frames.slots.all()
+    ref = task._reference(1)
+    pelvis = env.body_index("pelvis")
+    np.testing.assert_allclose(frames.pos[:, 0, P.PELVIS].numpy(), ref["pos"][:, pelvis])
+    far = frames.time[:, P.NUM_TARGETS - 1]
+    assert ((far >= 0.5) & (far <= 2.0)).all()

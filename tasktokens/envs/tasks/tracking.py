@@ -90,9 +90,13 @@ class TrackingTask(Task):
         self.clip_over[env_ids] = False
 
     def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
-        """The reference `steps_ahead` steps after now (held at the clip's end), lifted like the start."""
+        """The reference `steps_ahead` steps after now (held at the clip's end)."""
         times = self.start_time + (self.env.episode_step + steps_ahead) * self.dt
-        ref = self.motion.body_frames(self.clip, np.minimum(times, self._lengths[self.clip]))
+        return self._reference_at(np.minimum(times, self._lengths[self.clip]))
+
+    def _reference_at(self, times: np.ndarray) -> dict[str, np.ndarray]:
+        """Each env's clip at `times` (s), lifted as its start pose was."""
+        ref = self.motion.body_frames(self.clip, times)
         ref["pos"][..., 2] += self.lift[:, None]
         return ref
 
