@@ -192,12 +192,14 @@ STRIKE_NEAR = 2.0  # m: closer than this the Strike prior switches to the kick p
 
 @dataclass
 class Prior:
-    """What a task's hand-made prior gives: target frames, and optionally a prompt shown where
-    prompt_on (N,) is True (a finite-state machine's text phase)."""
+    """What a task's prior gives: target frames, and optionally text shown where prompt_on (N,)
+    is True: one `prompt` for all (a finite-state machine's text phase) or per-env embeddings
+    `text` (N, 384) (a clip's own description in pretraining)."""
 
     frames: TargetFrames
     prompt: str | None = None
     prompt_on: torch.Tensor | None = None
+    text: torch.Tensor | None = None
 
 
 def _t(array) -> torch.Tensor:
@@ -294,7 +296,7 @@ def tracking_prior(task, ctx: PriorState) -> Prior:
         frames.root_yaw[:, k] = _t(np.arctan2(ref["rot"][:, 0, 1, 0], ref["rot"][:, 0, 0, 0]))
     frames.slots[:] = True
     frames.visible[:] = True
-    return Prior(frames)
+    return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=task.label_embeddings())
 
 
 JOINT_PRIORS = {"direction": direction_prior, "steering": steering_prior, "reach": reach_prior,
@@ -332,11 +334,12 @@ class Priors:
         text = self._default.expand(n, -1)
         shown = torch.full((n, 1), self.text)
         prior = self.builder(self.env.task, ctx) if self.builder is not None else Prior(TargetFrames.hidden(n))
-        if prior.prompt is not None:
-            if prior.prompt not in self._prompts:
+        if prior.prompt is not None or prior.text is not None:
+            if prior.text is None and prior.prompt not in self._prompts:
                 self._prompts[prior.prompt] = self._embed([prior.prompt])
+            prompt = prior.text if prior.text is not None else self._prompts[prior.prompt]
             on = prior.prompt_on.unsqueeze(-1)
-            text = torch.where(on, self._prompts[prior.prompt], text)
+            text = torch.where(on, prompt, text)
             shown = shown | on
         out = encode_targets(prior.frames, ctx, self.bodies)
         out[TEXT] = text * shown

@@ -61,6 +61,7 @@ class TrackingTask(Task):
         self.clip_over = np.zeros(n, dtype=bool)
         self._lengths = self.motion.lengths.numpy()
         self._offset, self._scale = env.action_offset_scale()
+        self.label = np.zeros(n, dtype=np.int64)  # which of its clip's descriptions each env shows
         self._actuated = env.actuated_qpos()
 
     def observation_spec(self) -> Composite:
@@ -79,6 +80,8 @@ class TrackingTask(Task):
         times = self.rand(n) * np.maximum(latest, 0.0)
         qpos, qvel, lowest = (x.numpy() for x in self.motion.pose(clip, torch.from_numpy(times)))
         self.clip[env_ids], self.start_time[env_ids] = clip.numpy(), times
+        counts = np.array([len(self.motion.labels[c]) for c in clip.numpy()])
+        self.label[env_ids] = np.floor(self.rand(n) * counts).astype(np.int64)
         self.lift[env_ids] = -np.minimum(lowest, 0.0)
         qpos = qpos.copy()
         qpos[:, 2] += self.lift[env_ids]
@@ -88,6 +91,20 @@ class TrackingTask(Task):
         self.error[env_ids] = 0.0
         self.drifted[env_ids] = False
         self.clip_over[env_ids] = False
+
+    def label_embeddings(self) -> torch.Tensor:
+        """(N, 384): the embedding of the description each env's episode shows of its clip."""
+        if not hasattr(self, "_label_table"):
+            from tasktokens.envs.text import embed
+
+            labels = self.motion.labels
+            texts = sorted({t for clip_labels in labels for t in clip_labels})
+            index = {t: i for i, t in enumerate(texts)}
+            self._label_rows = np.zeros((len(labels), max(map(len, labels))), dtype=np.int64)
+            for c, clip_labels in enumerate(labels):
+                self._label_rows[c, : len(clip_labels)] = [index[t] for t in clip_labels]
+            self._label_table = embed(texts)
+        return self._label_table[torch.from_numpy(self._label_rows[self.clip, self.label])]
 
     def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
         """The reference `steps_ahead` steps after now (held at the clip's end)."""
