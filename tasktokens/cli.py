@@ -103,6 +103,28 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
+def _pretrain_distill(args: argparse.Namespace) -> None:
+    import torch
+
+    from tasktokens.envs import make_env
+    from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+    from tasktokens.modules.expert import make_tracking_expert
+    from tasktokens.training.distill import DistillConfig, distill
+
+    _stop_on_sigterm()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text")
+    expert = make_tracking_expert(env, tuple(args.expert_hidden))
+    record = torch.load(args.expert, weights_only=False)
+    expert.load_state_dict(record["actor"])
+    student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
+    config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
+                           minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
+    result = distill(env, expert, student, config, args.run_dir, resume=not args.restart)
+    print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -129,6 +151,21 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
     p.set_defaults(func=_pretrain_expert)
+    p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
+    p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
+    p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--run-dir", default="runs/distill")
+    p.add_argument("--frames", type=int, default=5_000_000)
+    p.add_argument("--envs", type=int, default=64)
+    p.add_argument("--horizon", type=int, default=32)
+    p.add_argument("--epochs", type=int, default=2)
+    p.add_argument("--minibatch", type=int, default=512)
+    p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
+    p.add_argument("--checkpoint-minutes", type=float, default=3.0)
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--restart", action="store_true")
+    p.set_defaults(func=_pretrain_distill)
     args = parser.parse_args(argv)
     args.func(args)
 

@@ -1,0 +1,43 @@
+"""The BFM's distillation loss: MSE to the expert's action mean plus a ramped KL (SPEC section 2).
+
+The student's latent during training comes from the residual posterior, which sees the unmasked
+future: mu = mu_prior + mu_e, logvar = logvar_e, z = mu + exp(logvar / 2) * eps. The KL of that
+posterior from the prior, weighted by a coefficient ramped from 1e-4 to 1e-2, pulls the prior (the
+only part used at inference) toward it.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from tasktokens.modules.bfm import BehaviorFoundationModel
+
+
+def kl_residual(mu_p: torch.Tensor, logvar_p: torch.Tensor, mu_e: torch.Tensor, logvar_e: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu_p + mu_e, e^logvar_e) || N(mu_p, e^logvar_p)), summed over dims, averaged over the batch."""
+    kl = 0.5 * (logvar_p - logvar_e + (logvar_e.exp() + mu_e**2) / logvar_p.exp() - 1.0)
+    return kl.sum(-1).mean()
+
+
+def kl_coefficient(frames: int, ramp_frames: int, start: float = 1e-4, end: float = 1e-2) -> float:
+    """Linear ramp from start to end over ramp_frames, then end."""
+    return start + (end - start) * min(frames / max(ramp_frames, 1), 1.0)
+
+
+class DistillationLoss(nn.Module):
+    """loss = MSE(student action, expert action) + beta * KL; returns the terms too."""
+
+    def __init__(self, student: BehaviorFoundationModel) -> None:
+        super().__init__()
+        self.student = student
+
+    def forward(self, inputs: dict[str, torch.Tensor], future: torch.Tensor, label: torch.Tensor,
+                beta: float) -> dict[str, torch.Tensor]:
+        s = self.student
+        mu_p, logvar_p = s.prior(*s.tokens(**inputs))
+        mu_e, logvar_e = s.posterior_residual(inputs["observation"], future)
+        z = mu_p + mu_e + torch.randn_like(mu_e) * (0.5 * logvar_e).exp()
+        mse = (s.decode(inputs["observation"], z) - label).pow(2).mean()
+        kl = kl_residual(mu_p, logvar_p, mu_e, logvar_e)
+        return {"loss": mse + beta * kl, "mse": mse.detach(), "kl": kl.detach()}

@@ -1,0 +1,137 @@
+"""Stage 2 of BFM pretraining: online distillation (DAgger) of the tracking expert into the BFM.
+
+Each iteration the student drives the tracking envs with its own mean action from randomly masked
+prior tokens, the frozen expert labels every visited state with its action mean, and the student is
+trained on the batch by MSE to the labels plus the ramped KL (objectives/distillation.py).
+Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
+checkpoint) and the optimiser state are written atomically every few minutes and at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.record.loggers.csv import CSVLogger
+from tqdm import tqdm
+
+from tasktokens import keys
+from tasktokens.checkpoints import atomic_save
+from tasktokens.envs.priors import TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK
+from tasktokens.modules.bfm import BehaviorFoundationModel, load_bfm, save_bfm
+from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
+from tasktokens.training.masking import TargetMasker
+
+BFM_INPUTS = {"observation": keys.OBSERVATION, "targets": TARGETS, "target_slots": TARGET_SLOTS,
+              "target_mask": TARGET_MASK, "text": TEXT, "text_mask": TEXT_MASK}
+
+
+@dataclass
+class DistillConfig:
+    total_frames: int = 5_000_000
+    steps_per_iteration: int = 32
+    epochs: int = 2
+    minibatch: int = 512
+    lr: float = 2e-4
+    kl_ramp_frames: int = 2_000_000
+    grad_clip: float = 1.0
+    checkpoint_minutes: float = 3.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("total_frames", "steps_per_iteration", "epochs", "minibatch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DistillConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+def _inputs(td: TensorDictBase) -> dict[str, torch.Tensor]:
+    return {name: td.get(key) for name, key in BFM_INPUTS.items()}
+
+
+def _future(td: TensorDictBase) -> torch.Tensor:
+    """The unmasked sparse future, flat: what the posterior sees."""
+    targets = torch.cat((td.get(TARGETS), td.get(TARGET_SLOTS).to(td.get(TARGETS).dtype)), -1)
+    return targets.flatten(1)
+
+
+@torch.no_grad()
+def _refresh_normalizers(student: BehaviorFoundationModel, batch: TensorDictBase) -> None:
+    student.train()
+    inputs = {k: v for k, v in batch.items() if k in BFM_INPUTS}
+    student.tokens(**inputs)
+    student.posterior_residual(inputs["observation"], batch["future"])
+    student.decoder_norm(inputs["observation"])
+    student.eval()
+
+
+def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig, run_dir: str | Path,
+            resume: bool = True, progress: bool = True) -> dict:
+    """Train `student` to imitate `expert` on `env` (a tracking env with priors="jc+text")."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    state_path, student_path = run_dir / "distill_state.pt", run_dir / "student.pt"
+    optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
+    frames = 0
+    if resume and state_path.exists():
+        student.load_state_dict(load_bfm(student_path, frozen=False).state_dict())
+        record = torch.load(state_path, weights_only=False)
+        optimizer.load_state_dict(record["optimizer"])
+        frames = record["frames"]
+    generator = torch.Generator().manual_seed(config.seed + frames)
+    n = env.batch_size.numel()
+    masker = TargetMasker(n, generator)
+    loss_fn = DistillationLoss(student)
+    expert.eval()
+    student.eval()
+    logger = CSVLogger(exp_name="distill", log_dir=str(run_dir))
+    (run_dir / "distill_config.json").write_text(json.dumps(asdict(config), indent=1))
+    stats: dict = {}
+    start = last_save = time.perf_counter()
+    bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
+
+    def save() -> None:
+        save_bfm(student, student_path, metrics={"frames": frames, **stats})
+        atomic_save({"optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config)}, state_path)
+
+    td = env.reset()
+    episode_start = torch.ones(n, dtype=torch.bool)
+    try:
+        while frames < config.total_frames:
+            records = []
+            for _ in range(config.steps_per_iteration):
+                masked = masker(td.clone(), episode_start)
+                with torch.no_grad():
+                    label = expert(td.clone()).get("loc")
+                    action = student(**_inputs(masked)).clamp(-1.0, 1.0)
+                records.append(TensorDict({**{k: masked.get(v) for k, v in BFM_INPUTS.items()},
+                                           "future": _future(td), "label": label}, batch_size=[n]))
+                out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
+                episode_start = out["next", keys.DONE].reshape(n)
+            batch = torch.cat(records)
+            beta = kl_coefficient(frames, config.kl_ramp_frames)
+            for _ in range(config.epochs):
+                for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
+                    mb = batch[idx]
+                    losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta)
+                    optimizer.zero_grad()
+                    losses["loss"].backward()
+                    torch.nn.utils.clip_grad_norm_(student.parameters(), config.grad_clip)
+                    optimizer.step()
+            _refresh_normalizers(student, batch)
+            frames += len(batch)
+            stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta}
+            for name, value in stats.items():
+                logger.log_scalar(name, value, step=frames)
+            bar.update(len(batch))
+            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()})
+            if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
+                save()
+                last_save = time.perf_counter()
+    finally:
+        bar.close()
+        save()
+    return {**stats, "frames": frames, "seconds": time.perf_counter() - start}

@@ -1,0 +1,33 @@
+import torch
+
+from tasktokens.envs import make_env
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, load_bfm
+from tasktokens.modules.expert import make_tracking_expert
+from tasktokens.objectives.distillation import kl_coefficient, kl_residual
+from tasktokens.training.distill import DistillConfig, distill
+
+TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                 posterior_hidden=(32,), decoder_hidden=(32,))
+
+
+def test_kl_is_zero_for_a_residual_of_nothing_and_grows_with_it():
+    mu, logvar = torch.zeros(4, 8), torch.zeros(4, 8)
+    assert kl_residual(mu, logvar, mu, logvar) == 0
+    assert kl_residual(mu, logvar, mu + 1, logvar) > 0
+    assert kl_coefficient(0, 100) == 1e-4 and kl_coefficient(100, 100) == 1e-2 and kl_coefficient(500, 100) == 1e-2
+
+
+def test_tiny_distillation_runs_learns_and_resumes(motion, tmp_path):
+    env = make_env("tracking", 4, seed=0, priors="jc+text", motion=motion)
+    expert = make_tracking_expert(env, hidden=(16,))
+    torch.manual_seed(0)
+    student = BehaviorFoundationModel(TINY)
+    config = DistillConfig(total_frames=256, steps_per_iteration=16, epochs=3, minibatch=32)
+    out = distill(env, expert, student, config, tmp_path, resume=False, progress=False)
+    assert out["frames"] == 256 and out["mse"] > 0
+    saved = load_bfm(tmp_path / "student.pt")
+    assert saved.metrics["frames"] == 256
+    resumed = BehaviorFoundationModel(TINY)
+    out = distill(env, expert, resumed, DistillConfig(total_frames=384, steps_per_iteration=16, epochs=1,
+                                                      minibatch=32), tmp_path, resume=True, progress=False)
+    assert out["frames"] == 384
