@@ -2,7 +2,9 @@
 
 The expert sees the state, the full-body future reference (("task", "goal")) and the action whose PD
 targets are the next reference pose (("task", "ref_action")); its mean is that action plus an MLP
-correction, and its exploration noise a learned state-independent log-std.
+correction, and its exploration noise a learned state-independent log-std, starting at the BFM's
+fixed -2.9 (with -1.6, episodes grew from 7 to 12 steps in 1M frames; with -2.9, from 8 to 15 in
+61k frames: the noise of a hinge triplet's action scale, ~pi, made every episode fall).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ def _input_size(env) -> int:
     return spec[keys.OBSERVATION].shape[-1] + spec[keys.TASK_GOAL].shape[-1]
 
 
-def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: float = -1.6) -> ProbabilisticActor:
+def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: float = -2.9) -> ProbabilisticActor:
     """The expert policy for a tracking env; writes action, action_log_prob, loc, scale."""
     action_size = env.action_spec.shape[-1]
     module = TensorDictModule(ResidualGaussian(_input_size(env), action_size, hidden, init_log_std),
