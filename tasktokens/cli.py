@@ -125,6 +125,45 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
+def _eval_tracking(args: argparse.Namespace) -> None:
+    import json
+
+    import torch
+
+    from tasktokens.envs import MotionLibrary, make_env
+    from tasktokens.training import evaluate as ev
+
+    record = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
+    motion = MotionLibrary()
+    if "actor" in record:  # a stage-1 expert checkpoint
+        from tasktokens.modules.expert import make_tracking_expert
+
+        expert = make_tracking_expert(make_env("tracking", 1, motion=motion), tuple(args.expert_hidden))
+        expert.load_state_dict(record["actor"])
+        runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion)}
+        zero_shot = None
+    else:
+        from tasktokens.modules.bfm import load_bfm
+
+        bfm = load_bfm(args.checkpoint)
+        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion) for c in ("full", "sparse")}
+        zero_shot = ev.zero_shot_walk(bfm)
+    report = {"checkpoint": str(args.checkpoint), "per_clip": runs,
+              "summary": {name: ev.summary(rows) for name, rows in runs.items()},
+              "zero_shot_walk_forward_speed": zero_shot}
+    for name, rows in runs.items():
+        print(f"== {name}: {report['summary'][name]}")
+        for r in rows:
+            print(f"  {r['clip']:20s} success={r['success']!s:5s} error={r['mean_error_cm']:6.1f} cm "
+                  f"steps={r['steps']}/{r['clip_steps']}")
+    if zero_shot is not None:
+        print(f"zero-shot 'a person walks forward': {zero_shot:.2f} m/s forward")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(report, f, indent=1)
+        print(f"wrote {args.out}")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -166,6 +205,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart", action="store_true")
     p.set_defaults(func=_pretrain_distill)
+    p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM (or stage-1 expert) checkpoint")
+    p.add_argument("checkpoint")
+    p.add_argument("--out", default=None, help="write the report as JSON here")
+    p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
+    p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)
     args.func(args)
 

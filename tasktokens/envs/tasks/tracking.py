@@ -38,12 +38,23 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class TrackingTask(Task):
-    """Follow MotionLibrary clips. Args: motion: the library (default: the shipped core set)."""
+    """Follow MotionLibrary clips.
+
+    Args:
+        motion: the library (default: the shipped core set).
+        drift: a body farther than this from its reference ends the episode (m).
+    Set `schedule = (clips, start_times)`, one per env, to start every episode of env i on
+    clip clips[i] at start_times[i] (evaluation) instead of drawing them.
+    """
 
     name = "tracking"
 
-    def __init__(self, motion: MotionLibrary | None = None) -> None:
+    def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT) -> None:
+        if not drift > 0:
+            raise ValueError(f"drift must be > 0 m, got {drift}")
         self.motion = motion
+        self.drift = drift
+        self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # fixed (clip, start time) per env
 
     def bind(self, env) -> None:
         super().bind(env)
@@ -57,6 +68,7 @@ class TrackingTask(Task):
         self.lift = np.zeros(n)  # reference-state poses raised clear of the floor; the reference too
         self.failure = np.full(self.motion.num_clips, 0.5)
         self.error = np.zeros(n)
+        self.max_error = np.zeros(n)
         self.drifted = np.zeros(n, dtype=bool)
         self.clip_over = np.zeros(n, dtype=bool)
         self._lengths = self.motion.lengths.numpy()
@@ -75,9 +87,12 @@ class TrackingTask(Task):
 
     def initial_states(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(env_ids)
-        clip = torch.multinomial(torch.from_numpy(self.clip_weights()), n, replacement=True, generator=self.generator)
-        latest = self._lengths[clip.numpy()] - (max(FUTURE_STEPS) + 1) * self.dt
-        times = self.rand(n) * np.maximum(latest, 0.0)
+        if self.schedule is not None:
+            clip, times = torch.from_numpy(self.schedule[0][env_ids]), self.schedule[1][env_ids]
+        else:
+            clip = torch.multinomial(torch.from_numpy(self.clip_weights()), n, replacement=True, generator=self.generator)
+            latest = self._lengths[clip.numpy()] - (max(FUTURE_STEPS) + 1) * self.dt
+            times = self.rand(n) * np.maximum(latest, 0.0)
         qpos, qvel, lowest = (x.numpy() for x in self.motion.pose(clip, torch.from_numpy(times)))
         self.clip[env_ids], self.start_time[env_ids] = clip.numpy(), times
         counts = np.array([len(self.motion.labels[c]) for c in clip.numpy()])
@@ -123,7 +138,8 @@ class TrackingTask(Task):
         b = ctx.bodies
         dp = np.linalg.norm(b.pos - ref["pos"], axis=-1)
         self.error = dp.mean(-1)
-        self.drifted = dp.max(-1) > DRIFT
+        self.max_error = dp.max(-1)
+        self.drifted = self.max_error > self.drift
         terms = {
             "pos": (dp**2).mean(-1),
             "rot": (rotation_angle(b.rot, ref["rot"]) ** 2).mean(-1),

@@ -1,0 +1,128 @@
+"""Evaluation of tracking policies (the expert, the BFM) on every clip, and zero-shot text prompting.
+
+Each clip is played from its start for its length (300 steps at most, so 10 s for looping clips),
+one env per clip. A clip succeeds when no body gets farther than 0.5 m from its reference over the
+whole clip; the figures per clip are success, mean body-position error (cm) and episode length.
+BFM policies are evaluated with full conditioning (every conditionable body and the root entry in
+the near-future tokens) and with sparse conditioning (pelvis, head and hands only).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from tasktokens import keys
+from tasktokens.envs import MotionLibrary, make_env
+from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TEXT, TEXT_MASK
+from tasktokens.envs.tasks import TrackingTask
+
+SUCCESS_DRIFT = 0.5
+MAX_STEPS = 300
+CONDITIONING = {
+    "full": tuple(range(ENTRIES)),
+    "sparse": tuple(CONDITIONABLE_BODIES.index(b) for b in ("pelvis", "head", "right_hand", "left_hand")),
+}
+Policy = Callable[[TensorDictBase], torch.Tensor]
+
+
+def bfm_policy(bfm, conditioning: str) -> Policy:
+    """The BFM's mean action with only the `conditioning` entries of the near-future tokens shown."""
+    from tasktokens.training.distill import BFM_INPUTS
+
+    if conditioning not in CONDITIONING:
+        raise ValueError(f"conditioning must be one of {sorted(CONDITIONING)}, got {conditioning!r}")
+    entries = torch.zeros(ENTRIES, 2, dtype=torch.bool)
+    entries[list(CONDITIONING[conditioning])] = True
+
+    def act(td: TensorDictBase) -> torch.Tensor:
+        td = td.clone()
+        n = td.batch_size[0]
+        visible = torch.zeros(n, NEAR_STEPS + 1, dtype=torch.bool)
+        visible[:, :NEAR_STEPS] = True
+        td.set(TARGET_MASK, visible)
+        td.set(TARGET_SLOTS, td.get(TARGET_SLOTS) & entries.flatten() & visible.unsqueeze(-1))
+        td.set(TEXT_MASK, torch.zeros(n, 1, dtype=torch.bool))
+        with torch.no_grad():
+            return bfm(**{name: td.get(key) for name, key in BFM_INPUTS.items()})
+
+    return act
+
+
+def expert_policy(expert) -> Policy:
+    def act(td: TensorDictBase) -> torch.Tensor:
+        with torch.no_grad():
+            return expert(td.clone()).get("loc")
+
+    return act
+
+
+def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_steps: int = MAX_STEPS) -> list[dict]:
+    """One episode per clip from its start; per clip: success, mean error (cm), steps, length."""
+    motion = motion if motion is not None else MotionLibrary()
+    n = motion.num_clips
+    task = TrackingTask(motion, drift=SUCCESS_DRIFT)
+    env = make_env(task, n, seed=0, priors="jc", motion=motion, max_episode_steps=max_steps,
+                   terminate_on_fall=False)
+    task.schedule = (np.arange(n), np.zeros(n))
+    target_steps = np.minimum(np.floor(motion.lengths.numpy() * motion.fps).astype(int) - 1, max_steps)
+    td = env.reset()
+    errors = [[] for _ in range(n)]
+    steps = np.zeros(n, dtype=int)
+    finished = np.zeros(n, dtype=bool)
+    survived = np.zeros(n, dtype=bool)
+    for _ in range(max_steps):
+        data, td = env.step_and_maybe_reset(td.set(keys.ACTION, policy(td).clamp(-1.0, 1.0)))
+        nxt = data["next"]
+        error = nxt[keys.TASK_ERROR].squeeze(-1).numpy()
+        done = nxt[keys.DONE].squeeze(-1).numpy()
+        active = ~finished
+        for i in np.flatnonzero(active):
+            errors[i].append(error[i])
+        steps[active] += 1
+        ended = active & done
+        survived[ended] = ~nxt[keys.TERMINATED].squeeze(-1).numpy()[ended]
+        finished |= ended
+        if finished.all():
+            break
+    return [
+        {"clip": motion.names[i], "success": bool(survived[i] and steps[i] >= target_steps[i]),
+         "mean_error_cm": 100 * float(np.mean(errors[i])), "steps": int(steps[i]), "clip_steps": int(target_steps[i])}
+        for i in range(n)
+    ]
+
+
+def summary(results: list[dict]) -> dict:
+    """Success rates overall and on the locomotion clips (walks, turns, run)."""
+    def rate(rows):
+        return float(np.mean([r["success"] for r in rows])) if rows else float("nan")
+
+    locomotion = [r for r in results if r["clip"].split("_mirror")[0].startswith(("walk", "turn", "run"))]
+    good = [r["mean_error_cm"] for r in results if r["success"]]
+    return {"success": rate(results), "locomotion_success": rate(locomotion),
+            "mean_error_cm_where_success": float(np.mean(good)) if good else float("nan")}
+
+
+def zero_shot_walk(bfm, steps: int = MAX_STEPS, num_envs: int = 16) -> float:
+    """Forward root speed (m/s, along each episode's start heading) with only the text
+    "a person walks forward" shown: no joint targets."""
+    from tasktokens.envs.text import WALK_FORWARD, embed
+    from tasktokens.training.distill import BFM_INPUTS
+
+    env = make_env("upright", num_envs, seed=0, priors="text", terminate_on_fall=False, max_episode_steps=steps + 1)
+    td = env.reset()
+    text = embed([WALK_FORWARD]).expand(num_envs, -1)
+    base = env.base_env
+    start = base.sim.body_arrays().pos[:, 0, :2].copy()
+    yaw = np.arctan2(base.sim.body_arrays().rot[:, 0, 1, 0], base.sim.body_arrays().rot[:, 0, 0, 0])
+    for _ in range(steps):
+        td.set(TEXT, text)
+        with torch.no_grad():
+            action = bfm(**{name: td.get(key) for name, key in BFM_INPUTS.items()})
+        _, td = env.step_and_maybe_reset(td.set(keys.ACTION, action.clamp(-1.0, 1.0)))
+    moved = base.sim.body_arrays().pos[:, 0, :2] - start
+    forward = moved[:, 0] * np.cos(yaw) + moved[:, 1] * np.sin(yaw)
+    return float(forward.mean() / (steps * base.control_dt))

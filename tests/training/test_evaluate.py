@@ -1,0 +1,45 @@
+import math
+
+import pytest
+import torch
+
+from tasktokens.envs import MotionLibrary
+from tasktokens.envs.tasks.tracking import TrackingTask
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+from tasktokens.training.evaluate import bfm_policy, evaluate_tracking, summary, zero_shot_walk
+
+TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                 posterior_hidden=(32,), decoder_hidden=(32,))
+
+
+@pytest.fixture(scope="module")
+def two_clips():
+    return MotionLibrary(["walk", "kick"], mirror=False)
+
+
+def test_every_clip_is_played_from_its_start(two_clips):
+    torch.manual_seed(0)
+    results = evaluate_tracking(bfm_policy(BehaviorFoundationModel(TINY).eval(), "sparse"), two_clips, max_steps=40)
+    assert [r["clip"] for r in results] == ["walk", "kick"]
+    for r in results:
+        assert 1 <= r["steps"] <= r["clip_steps"] <= 40 and r["mean_error_cm"] >= 0
+        assert not r["success"]  # an untrained BFM falls off the reference
+    s = summary(results)
+    assert s["success"] == 0.0 and s["locomotion_success"] == 0.0 and math.isnan(s["mean_error_cm_where_success"])
+
+
+def test_reference_following_policy_tracks_the_start_of_a_clip(two_clips):
+    """Playing the reference action keeps the humanoid on the walk for a few steps (< 0.5 m off)."""
+    results = evaluate_tracking(lambda td: td["task", "ref_action"], two_clips, max_steps=5)
+    assert results[0]["success"] and results[0]["mean_error_cm"] < 10
+
+
+def test_zero_shot_prompting_runs():
+    assert isinstance(zero_shot_walk(BehaviorFoundationModel(TINY).eval(), steps=5, num_envs=2), float)
+
+
+def test_bad_conditioning_and_drift_are_refused():
+    with pytest.raises(ValueError, match="conditioning"):
+        bfm_policy(BehaviorFoundationModel(TINY), "telepathic")
+    with pytest.raises(ValueError, match="drift"):
+        TrackingTask(drift=0.0)
