@@ -25,6 +25,7 @@ from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_sp
 REF_ACTION = (keys.TASK, "ref_action")  # the action whose PD targets are the next reference pose
 
 FUTURE_STEPS = (1, 3, 10)
+REFERENCE_OFFSETS = (0, *FUTURE_STEPS)  # steps ahead at which each step reads the reference
 DRIFT = 0.25
 WEIGHTS = {"pos": (0.5, 100.0), "rot": (0.3, 2.0), "lin_vel": (0.1, 0.5), "ang_vel": (0.1, 0.1), "height": (0.2, 100.0)}
 FAILURE_FLOOR = 0.05  # every clip keeps some probability
@@ -69,6 +70,8 @@ class TrackingTask(Task):
         self.failure = np.full(self.motion.num_clips, 0.5)
         self.error = np.zeros(n)
         self.max_error = np.zeros(n)
+        self._frames_key: tuple | None = None
+        self._frames: dict = {}
         self.drifted = np.zeros(n, dtype=bool)
         self.clip_over = np.zeros(n, dtype=bool)
         self._lengths = self.motion.lengths.numpy()
@@ -122,14 +125,25 @@ class TrackingTask(Task):
         return self._label_table[torch.from_numpy(self._label_rows[self.clip, self.label])]
 
     def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
-        """The reference `steps_ahead` steps after now (held at the clip's end)."""
-        times = self.start_time + (self.env.episode_step + steps_ahead) * self.dt
-        return self._reference_at(np.minimum(times, self._lengths[self.clip]))
+        """The reference `steps_ahead` steps after now (held at the clip's end), from the frames
+        computed once per step (and after resets) for every offset the task uses."""
+        key = (self.env.episode_step.tobytes(), self.clip.tobytes(), self.start_time.tobytes())
+        if self._frames_key != key:
+            offsets = np.array(REFERENCE_OFFSETS)
+            times = self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt
+            times = np.minimum(times, self._lengths[self.clip][None])
+            n = self.num_envs
+            frames = self._reference_at(times.reshape(-1), np.tile(self.clip, len(offsets)), np.tile(self.lift, len(offsets)))
+            self._frames = {k: {name: v[i * n : (i + 1) * n] for name, v in frames.items()}
+                            for i, k in enumerate(REFERENCE_OFFSETS)}
+            self._frames_key = key
+        return self._frames[steps_ahead]
 
-    def _reference_at(self, times: np.ndarray) -> dict[str, np.ndarray]:
-        """Each env's clip at `times` (s), lifted as its start pose was."""
-        ref = self.motion.body_frames(self.clip, times)
-        ref["pos"][..., 2] += self.lift[:, None]
+    def _reference_at(self, times: np.ndarray, clip: np.ndarray | None = None,
+                      lift: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Clips (default: each env's) at `times` (s), lifted as the episodes' start poses were."""
+        ref = self.motion.body_frames(self.clip if clip is None else clip, times)
+        ref["pos"][..., 2] += (self.lift if lift is None else lift)[:, None]
         return ref
 
     # ------------------------------------------------------------ per step
