@@ -21,11 +21,25 @@ import torch
 from torch import nn
 
 from tasktokens.checkpoints import atomic_save
-from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
+from tasktokens import keys
+from tasktokens.envs.priors import (
+    ENTRIES,
+    NUM_TARGETS,
+    TARGET_FEATURES,
+    TARGET_MASK,
+    TARGET_SLOTS,
+    TARGETS,
+    TEXT,
+    TEXT_FEATURES,
+    TEXT_MASK,
+)
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp
 
 FORMAT_VERSION = 1
+# forward's argument names -> the TensorDict keys the env writes them under
+BFM_INPUTS = {"observation": keys.OBSERVATION, "targets": TARGETS, "target_slots": TARGET_SLOTS,
+              "target_mask": TARGET_MASK, "text": TEXT, "text_mask": TEXT_MASK}
 
 
 @dataclass(frozen=True)
@@ -205,4 +219,4 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
     return model.freeze() if frozen else model
 
 
-__all__ = ["BFMConfig", "BehaviorFoundationModel", "content_hash", "load_bfm", "save_bfm"]
+__all__ = ["BFM_INPUTS", "BFMConfig", "BehaviorFoundationModel", "content_hash", "load_bfm", "save_bfm"]

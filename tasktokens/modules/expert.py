@@ -18,6 +18,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
 from tasktokens.envs.tasks.tracking import REF_ACTION
+from tasktokens.modules.critic import CriticNet
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import mlp
 
@@ -54,15 +55,5 @@ def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: 
                               spec=env.full_action_spec_unbatched, return_log_prob=True)
 
 
-class ValueNet(nn.Module):
-    def __init__(self, in_size: int, hidden: Sequence[int]) -> None:
-        super().__init__()
-        self.norm = RunningNorm(in_size)
-        self.net = mlp([in_size, *hidden, 1])
-
-    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        return self.net(self.norm(torch.cat((observation, goal), dim=-1)))
-
-
 def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperator:
-    return ValueOperator(ValueNet(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
+    return ValueOperator(CriticNet(_input_size(env), hidden), in_keys=EXPERT_INPUTS)

@@ -21,14 +21,10 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.checkpoints import atomic_save
-from tasktokens.envs.priors import TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK
-from tasktokens.modules.bfm import BehaviorFoundationModel, load_bfm, save_bfm
+from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
+from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, load_bfm, save_bfm
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
 from tasktokens.training.masking import TargetMasker
-
-BFM_INPUTS = {"observation": keys.OBSERVATION, "targets": TARGETS, "target_slots": TARGET_SLOTS,
-              "target_mask": TARGET_MASK, "text": TEXT, "text_mask": TEXT_MASK}
-
 
 @dataclass
 class DistillConfig:

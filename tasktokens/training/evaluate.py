@@ -31,7 +31,7 @@ Policy = Callable[[TensorDictBase], torch.Tensor]
 
 def bfm_policy(bfm, conditioning: str) -> Policy:
     """The BFM's mean action with only the `conditioning` entries of the near-future tokens shown."""
-    from tasktokens.training.distill import BFM_INPUTS
+    from tasktokens.modules.bfm import BFM_INPUTS
 
     if conditioning not in CONDITIONING:
         raise ValueError(f"conditioning must be one of {sorted(CONDITIONING)}, got {conditioning!r}")
@@ -110,7 +110,7 @@ def zero_shot_walk(bfm, steps: int = MAX_STEPS, num_envs: int = 16) -> float:
     """Forward root speed (m/s, along each episode's start heading) with only the text
     "a person walks forward" shown: no joint targets."""
     from tasktokens.envs.text import WALK_FORWARD, embed
-    from tasktokens.training.distill import BFM_INPUTS
+    from tasktokens.modules.bfm import BFM_INPUTS
 
     env = make_env("upright", num_envs, seed=0, priors="text", terminate_on_fall=False, max_episode_steps=steps + 1)
     td = env.reset()

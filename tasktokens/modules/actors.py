@@ -1,0 +1,88 @@
+"""Actor graphs: Task Tokens on a frozen BFM, and the critic (SPEC section 3, DESIGN section 1).
+
+    task encoder (trainable) --> ("tokens", "task") --+
+    state, ("prior", ...) ----------------------------+--> BFM (frozen) --> loc ; fixed sigma --> scale
+    ProbabilisticActor(loc, scale) --> action, action_log_prob
+
+The intermediate task token is dropped from the output (rollouts keep loc, scale, action and its
+log-prob only).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+from tasktokens import keys
+from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
+from tasktokens.envs.tasks.common import TASK_BODY_POS
+from tasktokens.modules.bfm import BehaviorFoundationModel
+from tasktokens.modules.critic import CriticNet
+from tasktokens.modules.task_encoder import TaskEncoder
+from tasktokens.modules.bfm import BFM_INPUTS
+
+TASK_TOKENS = ("tokens", "task")
+
+
+class BFMPolicyHead(nn.Module):
+    """Runs the BFM with extra task tokens; fills hidden prior inputs when the env emits none."""
+
+    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool) -> None:
+        super().__init__()
+        self.bfm, self.with_priors = bfm, with_priors
+
+    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        *priors, task_tokens = rest
+        if not self.with_priors:
+            n = observation.shape[0]
+            priors = [torch.zeros(n, NUM_TARGETS, TARGET_FEATURES), torch.zeros(n, NUM_TARGETS, 2 * ENTRIES, dtype=torch.bool),
+                      torch.zeros(n, NUM_TARGETS, dtype=torch.bool), torch.zeros(n, TEXT_FEATURES),
+                      torch.zeros(n, 1, dtype=torch.bool)]
+        loc = self.bfm(observation, *priors, extra_tokens=task_tokens)
+        return loc, self.bfm.log_std.exp().expand_as(loc)
+
+
+def _has_priors(env) -> bool:
+    return keys.PRIOR in env.observation_spec.keys()
+
+
+def make_task_token_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int] = (256, 256),
+                          num_tokens: int = 1) -> ProbabilisticActor:
+    """Task Tokens: a trainable TaskEncoder feeding a frozen BFM; a Normal with the BFM's fixed sigma."""
+    if not bfm.frozen:
+        raise ValueError("make_task_token_actor needs a frozen BFM (load_bfm() or bfm.freeze()); "
+                         "use make_finetune_actor to train the BFM too")
+    return _actor(env, bfm, hidden, num_tokens)
+
+
+def make_finetune_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int] = (256, 256),
+                        num_tokens: int = 1) -> ProbabilisticActor:
+    """The full fine-tuning baseline: the same graph with every BFM parameter trainable."""
+    if bfm.frozen:
+        raise ValueError("make_finetune_actor needs an unfrozen BFM (load_bfm(frozen=False))")
+    return _actor(env, bfm, hidden, num_tokens)
+
+
+def _actor(env, bfm, hidden, num_tokens) -> ProbabilisticActor:
+    goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
+    encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
+                               in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])
+    with_priors = _has_priors(env)
+    prior_keys = [v for k, v in BFM_INPUTS.items() if k != "observation"] if with_priors else []
+    head = TensorDictModule(BFMPolicyHead(bfm, with_priors), in_keys=[keys.OBSERVATION, *prior_keys, TASK_TOKENS],
+                            out_keys=["loc", "scale"])
+    graph = TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"])
+    return ProbabilisticActor(graph, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+                              spec=env.full_action_spec_unbatched, return_log_prob=True)
+
+
+def make_critic(env, hidden: Sequence[int] = (1024, 1024, 1024)) -> ValueOperator:
+    """A fresh MLP critic on (state, task goal, pelvis/head), writing state_value."""
+    spec = env.observation_spec
+    in_keys = [keys.OBSERVATION, keys.TASK_GOAL, TASK_BODY_POS]
+    size = sum(spec[k].shape[-1] for k in in_keys)
+    return ValueOperator(CriticNet(size, hidden), in_keys=in_keys)

@@ -1,0 +1,55 @@
+import pytest
+import torch
+
+from tasktokens.envs import make_env
+from tasktokens.modules.actors import make_critic, make_finetune_actor, make_task_token_actor
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+
+TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                 posterior_hidden=(32,), decoder_hidden=(32,))
+
+
+@pytest.mark.parametrize("priors", ["none", "jc"])
+def test_task_token_actor_trains_only_the_task_encoder(motion, priors):
+    env = make_env("direction", 4, seed=0, priors=priors, motion=motion)
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).freeze()
+    actor = make_task_token_actor(env, bfm, hidden=(16,))
+    critic = make_critic(env, hidden=(16,))
+    td = actor(env.reset())
+    assert {"action", "action_log_prob", "loc", "scale"} <= set(td.keys())
+    assert ("tokens", "task") not in td.keys(True)  # intermediate tokens are not kept
+    torch.testing.assert_close(td["scale"], torch.full_like(td["scale"], torch.tensor(-2.9).exp().item()))
+    before = {k: v.clone() for k, v in bfm.state_dict().items()}
+    trainable = [p for p in actor.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(trainable, lr=1e-2)
+    actor.train()
+    assert not bfm.training
+    for _ in range(3):
+        out = actor(env.reset())
+        loss = (out["loc"] ** 2).sum() + critic(out)["state_value"].sum()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert all(torch.equal(v, before[k]) for k, v in bfm.state_dict().items())
+    encoder = actor.module[0].module[0].module
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.net.parameters())
+
+
+def test_parameter_ratio_with_the_paper_bfm(motion):
+    env = make_env("direction", 1, seed=0, motion=motion)
+    bfm = BehaviorFoundationModel(BFMConfig.paper())
+    finetune = sum(p.numel() for p in make_finetune_actor(env, bfm).parameters() if p.requires_grad)
+    tokens = sum(p.numel() for p in make_task_token_actor(env, bfm.freeze()).parameters() if p.requires_grad)
+    assert tokens == 199_936  # the paper's ~200k: (3 + 6) -> 256 -> 256 -> 512
+    # Our paper-size BFM has 15.9M parameters, not MaskedMimic's 25M (no history, object or terrain
+    # tokens; a sparser posterior input), so the ratio is 1.24%, not the paper's < 1%.
+    assert tokens / finetune < 0.0125
+
+
+def test_actor_builders_check_the_bfm_state(motion):
+    env = make_env("direction", 1, seed=0, motion=motion)
+    with pytest.raises(ValueError, match="frozen BFM"):
+        make_task_token_actor(env, BehaviorFoundationModel(TINY))
+    with pytest.raises(ValueError, match="unfrozen"):
+        make_finetune_actor(env, BehaviorFoundationModel(TINY).freeze())
