@@ -37,6 +37,7 @@ class RunningNorm(nn.Module):
         self.count.copy_(total)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.training and not self.frozen:
+        # Inside vmap (torchrl's GAE vmaps the value network) in-place statistics cannot be updated.
+        if self.training and not self.frozen and not torch._C._functorch.is_batchedtensor(x):
             self.update(x)
         return ((x - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)

@@ -1,0 +1,42 @@
+import torch
+
+from tasktokens.envs import make_env
+from tasktokens.modules.actors import make_critic, make_task_token_actor
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+from tasktokens.objectives import make_gae, make_ppo_loss
+
+TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                 posterior_hidden=(32,), decoder_hidden=(32,))
+
+
+def _setup(motion):
+    env = make_env("direction", 4, seed=0, motion=motion)
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).freeze()
+    actor, critic = make_task_token_actor(env, bfm, hidden=(16,)), make_critic(env, hidden=(16,))
+    with torch.no_grad():
+        data = env.rollout(8, actor, break_when_any_done=False)
+        make_gae(critic)(data)
+    return bfm, actor, critic, data.reshape(-1)
+
+
+def test_loss_terms_and_gradients_reach_only_the_task_encoder_and_critic(motion):
+    bfm, actor, critic, data = _setup(motion)
+    loss = make_ppo_loss(actor, critic)
+    out = loss(data)
+    assert {"loss_objective", "loss_critic", "loss_bounds"} <= set(out.keys())
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_bounds"]
+    total.backward()
+    assert all(p.grad is None for p in bfm.parameters())
+    trainable = [p for p in loss.parameters() if p.requires_grad]
+    assert trainable and all(p.grad is not None for p in trainable)
+
+
+def test_bounds_loss_is_zero_inside_the_range_and_grows_outside(motion):
+    bfm, actor, critic, data = _setup(motion)
+    loss = make_ppo_loss(actor, critic)
+    inside = loss(data)["loss_bounds"]
+    with torch.no_grad():
+        bfm.decoder[-1].bias.fill_(3.0)  # push mu to ~3
+    outside = loss(data)["loss_bounds"]
+    assert outside > 10 * 28 * 1.0 and outside > inside
