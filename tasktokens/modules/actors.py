@@ -21,7 +21,7 @@ from tasktokens import keys
 from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
 from tasktokens.envs.tasks.common import TASK_BODY_POS
 from tasktokens.modules.bfm import BehaviorFoundationModel
-from tasktokens.modules.critic import CriticNet
+from tasktokens.modules.normalized_mlp import NormalizedMLP
 from tasktokens.modules.task_encoder import TaskEncoder
 from tasktokens.modules.bfm import BFM_INPUTS
 
@@ -29,14 +29,15 @@ TASK_TOKENS = ("tokens", "task")
 
 
 class BFMPolicyHead(nn.Module):
-    """Runs the BFM with extra task tokens; fills hidden prior inputs when the env emits none."""
+    """Runs the BFM (with extra task tokens, if given); fills hidden prior inputs when the env
+    emits none."""
 
-    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool) -> None:
+    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool, with_task_tokens: bool = True) -> None:
         super().__init__()
-        self.bfm, self.with_priors = bfm, with_priors
+        self.bfm, self.with_priors, self.with_task_tokens = bfm, with_priors, with_task_tokens
 
     def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        *priors, task_tokens = rest
+        *priors, task_tokens = rest if self.with_task_tokens else (*rest, None)
         if not self.with_priors:
             n = observation.shape[0]
             priors = [torch.zeros(n, NUM_TARGETS, TARGET_FEATURES), torch.zeros(n, NUM_TARGETS, 2 * ENTRIES, dtype=torch.bool),
@@ -67,6 +68,42 @@ def make_finetune_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int]
     return _actor(env, bfm, hidden, num_tokens)
 
 
+def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
+    """The J.C.-only baseline: no task token, the frozen BFM driven by the env's hand-made priors."""
+    if not _has_priors(env):
+        raise ValueError('the J.C.-only baseline needs an env with priors (make_env(..., priors="jc"))')
+    head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm, True, with_task_tokens=False),
+                            in_keys=list(BFM_INPUTS.values()), out_keys=["loc", "scale"])
+    return _normal_actor(env, head)
+
+
+class GaussianMLP(nn.Module):
+    """PPO-from-scratch actor: MLP on (state, goal, pelvis/head) -> mean, fixed sigma."""
+
+    def __init__(self, in_size: int, action_size: int, hidden: Sequence[int], log_std: float) -> None:
+        super().__init__()
+        self.net = NormalizedMLP(in_size, hidden, action_size)
+        self.register_buffer("log_std", torch.full((action_size,), log_std))
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc = self.net(*inputs)
+        return loc, self.log_std.exp().expand_as(loc)
+
+
+def make_mlp_actor(env, hidden: Sequence[int] = (1024, 512), log_std: float = -2.9) -> ProbabilisticActor:
+    """The PPO-from-scratch baseline: an MLP actor with the BFM's fixed sigma."""
+    in_keys = [keys.OBSERVATION, keys.TASK_GOAL, TASK_BODY_POS]
+    size = sum(env.observation_spec[k].shape[-1] for k in in_keys)
+    module = TensorDictModule(GaussianMLP(size, env.action_spec.shape[-1], hidden, log_std), in_keys=in_keys,
+                              out_keys=["loc", "scale"])
+    return _normal_actor(env, module)
+
+
+def _normal_actor(env, module) -> ProbabilisticActor:
+    return ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+                              spec=env.full_action_spec_unbatched, return_log_prob=True)
+
+
 def _actor(env, bfm, hidden, num_tokens) -> ProbabilisticActor:
     goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
@@ -75,9 +112,7 @@ def _actor(env, bfm, hidden, num_tokens) -> ProbabilisticActor:
     prior_keys = [v for k, v in BFM_INPUTS.items() if k != "observation"] if with_priors else []
     head = TensorDictModule(BFMPolicyHead(bfm, with_priors), in_keys=[keys.OBSERVATION, *prior_keys, TASK_TOKENS],
                             out_keys=["loc", "scale"])
-    graph = TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"])
-    return ProbabilisticActor(graph, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
-                              spec=env.full_action_spec_unbatched, return_log_prob=True)
+    return _normal_actor(env, TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"]))
 
 
 def make_critic(env, hidden: Sequence[int] = (1024, 1024, 1024)) -> ValueOperator:
@@ -85,4 +120,4 @@ def make_critic(env, hidden: Sequence[int] = (1024, 1024, 1024)) -> ValueOperato
     spec = env.observation_spec
     in_keys = [keys.OBSERVATION, keys.TASK_GOAL, TASK_BODY_POS]
     size = sum(spec[k].shape[-1] for k in in_keys)
-    return ValueOperator(CriticNet(size, hidden), in_keys=in_keys)
+    return ValueOperator(NormalizedMLP(size, hidden), in_keys=in_keys)

@@ -18,7 +18,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
 from tasktokens.envs.tasks.tracking import REF_ACTION
-from tasktokens.modules.critic import CriticNet
+from tasktokens.modules.normalized_mlp import NormalizedMLP
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import mlp
 
@@ -56,4 +56,4 @@ def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: 
 
 
 def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperator:
-    return ValueOperator(CriticNet(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
+    return ValueOperator(NormalizedMLP(_input_size(env), hidden), in_keys=EXPERT_INPUTS)

@@ -53,3 +53,18 @@ def test_actor_builders_check_the_bfm_state(motion):
         make_task_token_actor(env, BehaviorFoundationModel(TINY))
     with pytest.raises(ValueError, match="unfrozen"):
         make_finetune_actor(env, BehaviorFoundationModel(TINY).freeze())
+
+
+def test_baselines(motion):
+    from tasktokens.modules.actors import make_jc_actor, make_mlp_actor
+
+    env = make_env("direction", 4, seed=0, priors="jc", motion=motion)
+    td = env.reset()
+    mlp = make_mlp_actor(env, hidden=(32, 16))
+    out = mlp(td.clone())
+    assert out["action"].shape == (4, 28) and torch.allclose(out["scale"], torch.tensor(-2.9).exp())
+    jc = make_jc_actor(env, BehaviorFoundationModel(TINY))
+    assert not any(p.requires_grad for p in jc.parameters())
+    assert jc(td.clone())["loc"].shape == (4, 28)
+    with pytest.raises(ValueError, match="priors"):
+        make_jc_actor(make_env("direction", 1, motion=motion), BehaviorFoundationModel(TINY))

@@ -1,4 +1,4 @@
-"""Value networks: an MLP with a running input normaliser on the concatenated inputs."""
+"""An MLP behind a running input normaliser, on concatenated inputs: critics and the MLP baseline."""
 
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import mlp
 
 
-class CriticNet(nn.Module):
-    """(*inputs (N, ...)) -> value (N, 1)."""
+class NormalizedMLP(nn.Module):
+    """(*inputs (N, ...)) -> (N, out_size); out_size 1 makes a value network."""
 
-    def __init__(self, in_size: int, hidden: Sequence[int]) -> None:
+    def __init__(self, in_size: int, hidden: Sequence[int], out_size: int = 1) -> None:
         super().__init__()
         self.norm = RunningNorm(in_size)
-        self.net = mlp([in_size, *hidden, 1])
+        self.net = mlp([in_size, *hidden, out_size])
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         return self.net(self.norm(torch.cat(inputs, dim=-1)))
