@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -38,7 +39,8 @@ class PPOConfig:
     lmbda: float = 0.95
     clip_epsilon: float = 0.2
     critic_coeff: float = 0.5
-    lr: float = 3e-4
+    lr: float = 3e-4  # the actor's
+    critic_lr: float | None = None  # None: the actor's
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
@@ -74,20 +76,31 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
 
 
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
-              progress: bool = True) -> dict:
-    """Train actor and critic on env; returns the last logged statistics (plus frames, seconds)."""
+              progress: bool = True, loss: ClipPPOLoss | None = None) -> dict:
+    """Train actor and critic on env; returns the last logged statistics (plus frames, seconds).
+
+    `loss` defaults to a plain ClipPPOLoss (clip, no entropy bonus, L2 critic, normalised
+    advantages); every "loss_*" entry it returns is summed. Only parameters that require grad are
+    optimised (a frozen BFM's are not), the actor's and the critic's at their own learning rates.
+    """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     checkpoint = run_dir / "checkpoint.pt"
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_coeff=0.0,
-                       critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
-    optimizer = torch.optim.Adam(loss.parameters(), lr=config.lr)
+    if loss is None:
+        loss = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_coeff=0.0,
+                           critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
+    groups = [{"params": [p for p in m.parameters() if p.requires_grad], "lr": lr}
+              for m, lr in ((actor, config.lr), (critic, config.critic_lr or config.lr))]
+    optimizer = torch.optim.Adam(groups)
     frames = 0
     if resume and checkpoint.exists():
         record = torch.load(checkpoint, weights_only=False)
         actor.load_state_dict(record["actor"])
         critic.load_state_dict(record["critic"])
-        optimizer.load_state_dict(record["optimizer"])
+        try:
+            optimizer.load_state_dict(record["optimizer"])
+        except ValueError as e:  # a checkpoint from before per-network learning rates
+            warnings.warn(f"optimiser state not restored ({e}); Adam's moments start afresh", stacklevel=2)
         frames = record["frames"]
     torch.manual_seed(config.seed + frames)
     gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
@@ -118,10 +131,10 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                 buffer.extend(data.reshape(-1))
                 for batch in buffer:
                     losses = loss(batch)
-                    total = losses["loss_objective"] + losses["loss_critic"]
+                    total = sum(v for k, v in losses.items() if k.startswith("loss_"))
                     optimizer.zero_grad()
                     total.backward()
-                    torch.nn.utils.clip_grad_norm_(loss.parameters(), config.grad_clip)
+                    torch.nn.utils.clip_grad_norm_([p for g in groups for p in g["params"]], config.grad_clip)
                     optimizer.step()
             _refresh_normalizers((actor, critic), data)
             collector.update_policy_weights_()
