@@ -21,7 +21,7 @@ import mujoco
 
 TIMESTEP = 1.0 / 120.0
 FRAME_SKIP = 4  # physics substeps per 30 Hz control step
-# Armature = ARMATURE_FACTOR * kp * dt^2 per hinge. Factor 1 blew up 243 times in 64 envs x 600
+# Armature = ARMATURE_FACTOR * kp * dt^2 per hinge. Factor 1 blew up 230 times in 64 envs x 600
 # uniform-random-action steps, factor 2 never (benchmarks/physics_stability.py, RESULTS.md).
 ARMATURE_FACTOR = 2.0
 TRIPLET_SUFFIXES = ("_x", "_y", "_z")
