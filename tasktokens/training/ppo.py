@@ -5,7 +5,9 @@ collection and the PPO epochs the networks run in eval mode, so the policy that 
 is exactly the one whose log-probs the first minibatch compares against (ratio 1 at the start).
 
 Resumable: a checkpoint (networks, optimiser, frame count, config) is written atomically every few
-minutes and at the end; `resume=True` continues from it with the frame count it had.
+minutes and at the end; `resume=True` continues from it with the frame count it had. Checkpoints are
+slim: a frozen BFM inside the actor is not stored, only its content hash, and resuming against a
+different BFM is refused.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
-from tasktokens.checkpoints import atomic_save
+from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, slim_state_dict
 
 
 @dataclass
@@ -95,7 +97,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     frames = 0
     if resume and checkpoint.exists():
         record = torch.load(checkpoint, weights_only=False)
-        actor.load_state_dict(record["actor"])
+        load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
         critic.load_state_dict(record["critic"])
         try:
             optimizer.load_state_dict(record["optimizer"])
@@ -114,11 +116,12 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
         return {"frames": frames, "seconds": 0.0}
     collector = Collector(env, actor, frames_per_batch=config.frames_per_batch, total_frames=remaining,
                           auto_register_policy_transforms=False)  # a feed-forward policy needs no InitTracker
+    hashes = bfm_hashes(actor)
     start = last_save = time.perf_counter()
     bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
 
     def save() -> None:
-        atomic_save({"actor": actor.state_dict(), "critic": critic.state_dict(),
+        atomic_save({"actor": slim_state_dict(actor), "bfm_hashes": hashes, "critic": critic.state_dict(),
                            "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
                            "stats": stats}, checkpoint)
 

@@ -64,3 +64,31 @@ def test_a_killed_run_keeps_its_checkpoint(tmp_path):
         proc.kill()
     record = torch.load(run / "checkpoint.pt", weights_only=False)
     assert record["frames"] >= 64
+
+
+def test_task_token_checkpoints_are_slim_and_tied_to_their_bfm(motion, tmp_path):
+    from tasktokens.modules.actors import make_critic, make_task_token_actor
+    from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+    from tasktokens.objectives import make_ppo_loss
+
+    tiny = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                     posterior_hidden=(32,), decoder_hidden=(32,))
+    env = make_env("direction", 4, seed=0, motion=motion)
+
+    def parts(seed):
+        torch.manual_seed(seed)
+        bfm = BehaviorFoundationModel(tiny).freeze()
+        actor, critic = make_task_token_actor(env, bfm, hidden=(16,)), make_critic(env, hidden=(16,))
+        return actor, critic, make_ppo_loss(actor, critic)
+
+    actor, critic, loss = parts(0)
+    config = PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1)
+    train_ppo(env, actor, critic, config, tmp_path, resume=False, progress=False, loss=loss)
+    record = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert not any("bfm" in k for k in record["actor"]) and len(record["bfm_hashes"]) == 1
+    actor2, critic2, loss2 = parts(0)  # the same BFM: resumes
+    longer = PPOConfig(total_frames=192, frames_per_batch=64, minibatch=32, epochs=1)
+    assert train_ppo(env, actor2, critic2, longer, tmp_path, progress=False, loss=loss2)["frames"] == 192
+    actor3, critic3, loss3 = parts(1)  # another BFM: refused
+    with pytest.raises(ValueError, match="trained against BFM"):
+        train_ppo(env, actor3, critic3, longer, tmp_path, progress=False, loss=loss3)
