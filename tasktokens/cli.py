@@ -164,6 +164,28 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
+def _train(args: argparse.Namespace) -> None:
+    from dataclasses import replace
+
+    import torch
+
+    from tasktokens.training.task_tokens import TaskTokensConfig, train_task
+
+    _stop_on_sigterm()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
+    if args.envs:
+        config = replace(config, num_envs=args.envs, ppo=replace(config.ppo, frames_per_batch=args.envs * 32))
+    if args.frames:
+        config = replace(config, ppo=replace(config.ppo, total_frames=args.frames))
+    config = replace(config, priors=args.priors)
+    run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
+    result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
+                        resume=not args.restart)
+    print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -205,13 +227,29 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart", action="store_true")
     p.set_defaults(func=_pretrain_distill)
+    p = sub.add_parser("train", help="train a Task Token (or a baseline) on a task")
+    p.add_argument("--task", required=True, choices=["direction", "steering", "reach", "strike", "long_jump"])
+    p.add_argument("--method", default="task_tokens", choices=["task_tokens", "finetune", "ppo"])
+    p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the shipped one)")
+    p.add_argument("--priors", default="jc", choices=["none", "jc", "text", "jc+text"])
+    p.add_argument("--paper", action="store_true", help="the paper's settings (1024 envs; a GPU config)")
+    p.add_argument("--envs", type=int, default=0)
+    p.add_argument("--frames", type=int, default=0)
+    p.add_argument("--run-dir", default=None)
+    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--restart", action="store_true")
+    p.set_defaults(func=_train)
     p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM (or stage-1 expert) checkpoint")
     p.add_argument("checkpoint")
     p.add_argument("--out", default=None, help="write the report as JSON here")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
     p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)
-    args.func(args)
+    try:
+        args.func(args)
+    except FileNotFoundError as e:
+        raise SystemExit(f"tasktokens {args.command}: {e}") from None
 
 
 if __name__ == "__main__":

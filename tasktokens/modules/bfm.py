@@ -198,7 +198,8 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
     path = Path(path) if path is not None else default_bfm_path()
     if not path.exists():
         raise FileNotFoundError(f"no BFM checkpoint at {path}" + (
-            " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain)" if path == default_bfm_path() else ""))
+            " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain-expert, then "
+            "tasktokens pretrain-distill, and pass its student.pt)" if path == default_bfm_path() else ""))
     try:
         record = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
