@@ -27,7 +27,7 @@ import torch
 from torchrl.data import Binary, Composite, Unbounded
 
 from tasktokens import keys
-from tasktokens.envs.rotations import quat_to_matrix, rotate_z
+from tasktokens.envs.rotations import quat_to_matrix, rotate_z, tan_norm
 from tasktokens.envs.sim import BodyState
 
 CONDITIONABLE_BODIES = ("pelvis", "head", "right_hand", "left_hand", "right_foot", "left_foot")
@@ -117,10 +117,6 @@ def prior_spec(num_envs: int) -> Composite:
     )
 
 
-def _tan_norm(rot: torch.Tensor) -> torch.Tensor:
-    return torch.cat((rot[..., :, 0], rot[..., :, 2]), dim=-1)
-
-
 def encode_targets(frames: TargetFrames, ctx: PriorState, bodies: list[int]) -> dict:
     """The ("prior", ...) target entries from world-frame frames and the current state.
 
@@ -133,8 +129,8 @@ def encode_targets(frames: TargetFrames, ctx: PriorState, bodies: list[int]) -> 
     n, t = frames.pos.shape[:2]
     rel_body = ctx.to_heading_frame((frames.pos - cur_pos).reshape(n, -1, 3)).view(n, t, -1, 3)
     rel_root = ctx.to_heading_frame((frames.pos - root).reshape(n, -1, 3)).view(n, t, -1, 3)
-    rot_rel = _tan_norm(cur_rot.transpose(-1, -2) @ frames.rot)
-    rot_heading = _tan_norm(inv_heading @ frames.rot)
+    rot_rel = tan_norm(cur_rot.transpose(-1, -2) @ frames.rot)
+    rot_heading = tan_norm(inv_heading @ frames.rot)
     slots = frames.slots
     translation = torch.cat((rel_body, rel_root), -1) * slots[:, :, :ROOT, TRANSLATION, None]
     rotation = torch.cat((rot_rel, rot_heading), -1) * slots[:, :, :ROOT, ROTATION, None]
