@@ -93,7 +93,6 @@ class HumanoidEnv(EnvBase):
         self.fall_height = fall_height
         self.terminate_on_fall = terminate_on_fall
         self.max_episode_steps = max_episode_steps
-        self.control_dt = frame_skip * humanoid_spec().option.timestep
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.reset_mode = reset_mode
         self.random_heading = random_heading
@@ -106,6 +105,7 @@ class HumanoidEnv(EnvBase):
         spec = humanoid_spec()
         self.task.edit_scene(spec)
         self.model = spec.compile()
+        self.control_dt = frame_skip * self.model.opt.timestep
         self.sim = BatchedSim(self.model, num_envs, nthread=nthread)
         self.physics = PhysicsParams(self.sim)
         self.nq_humanoid, self.nv_humanoid = self._humanoid_sizes()
