@@ -13,7 +13,7 @@ import time
 
 import torch
 
-from tasktokens.bench import section, write_section
+from tasktokens.bench import write_results
 from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
 
@@ -67,8 +67,8 @@ def main() -> None:
     if args.results:
         command = f"python benchmarks/bfm_throughput.py --batch {args.batch} --seconds {args.seconds} --results {args.results}"
         details = f"batch {args.batch}, {torch.get_num_threads()} torch threads, random inputs"
-        write_section(args.results, "bfm_throughput",
-                      section("BFM throughput", command, details, time.perf_counter() - start, "\n".join(lines)))
+        write_results(args.results, "bfm_throughput", "BFM throughput", command, details,
+                      time.perf_counter() - start, "\n".join(lines))
 
 
 if __name__ == "__main__":

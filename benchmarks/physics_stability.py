@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from tasktokens.assets.humanoid import ARMATURE_FACTOR, FRAME_SKIP, action_offset_scale, humanoid_xml
-from tasktokens.bench import section, write_section
+from tasktokens.bench import write_results
 from tasktokens.envs.sim import BatchedSim
 
 
@@ -56,9 +56,9 @@ def main() -> None:
                    f"--factors {args.factors} --results {args.results}")
         details = (f"{args.envs} envs x {args.steps} control steps (4 substeps each) per cell, fallen humanoids "
                    "are not reset and keep thrashing")
-        body = section("Physics stability (blow-ups MuJoCo detected and the env recovered from)", command,
-                       details, time.perf_counter() - start, "\n".join(lines))
-        write_section(args.results, "physics_stability", body)
+        write_results(args.results, "physics_stability",
+                      "Physics stability (blow-ups MuJoCo detected and the env recovered from)", command, details,
+                      time.perf_counter() - start, "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from tasktokens.bench import section, write_section
+from tasktokens.bench import write_results
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
 from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
@@ -48,8 +48,8 @@ def main() -> None:
     if args.results:
         command = f"python benchmarks/pretraining_throughput.py --frames {args.frames} --envs {args.envs} --results {args.results}"
         details = f"{args.envs} envs, {torch.get_num_threads()} torch threads, fresh networks, end to end (env, policy, updates)"
-        write_section(args.results, "pretraining_throughput",
-                      section("Pretraining throughput", command, details, time.perf_counter() - start, "\n".join(lines)))
+        write_results(args.results, "pretraining_throughput", "Pretraining throughput", command, details,
+                      time.perf_counter() - start, "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import time
 import torch
 
 from tasktokens import keys
-from tasktokens.bench import section, write_section
+from tasktokens.bench import write_results
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks import TASKS
 
@@ -51,9 +51,8 @@ def main() -> None:
         command = (f"python benchmarks/random_policy_success.py --windows {args.windows} --envs {args.envs} "
                    f"--seed {args.seed} --results {args.results}")
         details = "eval envs (300-step episodes, no fall termination), uniform random actions"
-        body = section("Random-policy success (the floor a trained policy must beat)", command, details,
-                       time.perf_counter() - start, "\n".join(lines))
-        write_section(args.results, "random_policy_success", body)
+        write_results(args.results, "random_policy_success", "Random-policy success (the floor a trained policy must beat)",
+                      command, details, time.perf_counter() - start, "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -207,6 +207,11 @@ def section(title: str, command: str, details: str, seconds: float, table: str) 
             f"the run took {seconds:.0f} s.\n\n{table}")
 
 
+def write_results(path: str, name: str, title: str, command: str, details: str, seconds: float, table: str) -> None:
+    """Write (or replace) the RESULTS.md section `name` with a benchmark's table and provenance."""
+    write_section(path, name, section(title, command, details, seconds, table))
+
+
 def write_section(path: str, name: str, body: str) -> None:
     """Replace (or append) the section between `<!-- name:begin -->` and `<!-- name:end -->`."""
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"

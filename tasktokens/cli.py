@@ -39,9 +39,9 @@ def _bench_tasks(args: argparse.Namespace) -> None:
                    f"--seconds {args.seconds} --results {args.results}")
         details = (f"medians of {args.rounds} alternating rounds; each task's goal, reward, success and "
                    "observation work against the plain env (the upright task)")
-        body = bench.section("Task overhead (bare HumanoidEnv steps/s with each task, random actions)",
-                             command, details, time.perf_counter() - start, table)
-        bench.write_section(args.results, "task_overhead", body)
+        bench.write_results(args.results, "task_overhead",
+                            "Task overhead (bare HumanoidEnv steps/s with each task, random actions)",
+                            command, details, time.perf_counter() - start, table)
         print(f"wrote {args.results}")
 
 
@@ -67,9 +67,8 @@ def _bench(args: argparse.Namespace) -> None:
             "(`step_and_maybe_reset`, with partial resets of the envs that fell, which under random actions "
             "happens at nearly every step)"
         )
-        body = bench.section("Env throughput (control steps/s, random actions)", command, details,
-                             time.perf_counter() - start, table)
-        bench.write_section(args.results, "env_throughput", body)
+        bench.write_results(args.results, "env_throughput", "Env throughput (control steps/s, random actions)",
+                            command, details, time.perf_counter() - start, table)
         print(f"wrote {args.results}")
 
 

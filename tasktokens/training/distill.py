@@ -20,6 +20,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
+from tasktokens.training import require_positive
 from tasktokens.checkpoints import atomic_save
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, load_bfm, save_bfm
@@ -39,9 +40,7 @@ class DistillConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("total_frames", "steps_per_iteration", "epochs", "minibatch"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"DistillConfig.{name} must be >= 1, got {getattr(self, name)}")
+        require_positive(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
 
 
 def _inputs(td: TensorDictBase) -> dict[str, torch.Tensor]:

@@ -28,6 +28,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
+from tasktokens.training import require_positive
 from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, slim_state_dict
 
 
@@ -48,9 +49,7 @@ class PPOConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("total_frames", "frames_per_batch", "epochs", "minibatch"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        require_positive(self, ("total_frames", "frames_per_batch", "epochs", "minibatch"))
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
 
