@@ -161,7 +161,7 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
         for name in _tree_order(BODIES[0], children)
     )
     root = _body_xml(BODIES[0], children, 2, armature_factor).replace(
-        f'<body name="pelvis" pos="0 0 0">', f'<body name="pelvis" pos="0 0 {STAND_HEIGHT:g}">', 1
+        '<body name="pelvis" pos="0 0 0">', f'<body name="pelvis" pos="0 0 {STAND_HEIGHT:g}">', 1
     )
     return f"""<mujoco model="tasktokens_humanoid">
   <compiler angle="radian" autolimits="true"/>

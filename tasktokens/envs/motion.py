@@ -210,16 +210,21 @@ class MotionLibrary:
         times = torch.rand(n, generator=generator, dtype=torch.double) * self.lengths[clip]
         return clip, times
 
-    def _frames(self, clip: torch.Tensor, times: torch.Tensor):
-        """The two frames around each query and the blend weight, (n,), (n,), (n, 1)."""
-        clip = torch.as_tensor(clip, dtype=torch.long)
-        times = torch.as_tensor(times, dtype=torch.double)
-        length = self.lengths[clip]
-        if not torch.isfinite(times).all() or (times < 0).any() or (times > length + 1e-9).any():
+    def _frame_index(self, clip: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each query, the frame just before it and the blend weight toward the next: (n,), (n, 1)."""
+        clip, times = np.asarray(clip, dtype=np.int64), np.asarray(times, dtype=np.float64)
+        length = self._np_lengths[clip]
+        if not np.isfinite(times).all() or (times < 0).any() or (times > length + 1e-9).any():
             raise ValueError("motion times must lie within [0, clip length]; see MotionLibrary.lengths")
         frame = times * self.fps
-        i0 = frame.floor().long().clamp(max=self.num_frames[clip] - 2)
-        return self.start[clip] + i0, self.start[clip] + i0 + 1, (frame - i0).unsqueeze(-1)
+        i0 = np.minimum(np.floor(frame).astype(np.int64), self._np_frames[clip] - 2)
+        return self._np_start[clip] + i0, (frame - i0)[:, None]
+
+    def _frames(self, clip: torch.Tensor, times: torch.Tensor):
+        """_frame_index as tensors: the two frames around each query and the weight, (n,), (n,), (n, 1)."""
+        a, w = self._frame_index(torch.as_tensor(clip).numpy(), torch.as_tensor(times, dtype=torch.double).numpy())
+        a = torch.from_numpy(a)
+        return a, a + 1, torch.from_numpy(w)
 
     @staticmethod
     def _lerp(x: torch.Tensor, a: torch.Tensor, b: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -228,7 +233,9 @@ class MotionLibrary:
 
     def pose(self, clip: torch.Tensor, times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(qpos, qvel, lowest foot point height) at the queries: the cheap part of `state`."""
-        a, b, alpha = self._frames(clip, times)
+        return self._pose(*self._frames(clip, times))
+
+    def _pose(self, a: torch.Tensor, b: torch.Tensor, alpha: torch.Tensor):
         qpos = self._lerp(self._qpos, a, b, alpha)
         qpos[:, 3:7] = quat_slerp(self._qpos[a, 3:7], self._qpos[b, 3:7], alpha)
         return qpos, self._lerp(self._qvel, a, b, alpha), self._lerp(self._lowest, a, b, alpha.squeeze(-1))
@@ -238,14 +245,7 @@ class MotionLibrary:
         (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...) and the hinge angles "hinges"
         (n, nq - 7). Rotations blend by normalised lerp, which differs from `state`'s slerp by
         less than 0.01 rad even where a body turns 0.5 rad between two 30 Hz frames (spinkick)."""
-        clip, times = np.asarray(clip, dtype=np.int64), np.asarray(times, dtype=np.float64)
-        length = self._np_lengths[clip]
-        if not np.isfinite(times).all() or (times < 0).any() or (times > length + 1e-9).any():
-            raise ValueError("motion times must lie within [0, clip length]; see MotionLibrary.lengths")
-        frame = times * self.fps
-        i0 = np.minimum(np.floor(frame).astype(np.int64), self._np_frames[clip] - 2)
-        a = self._np_start[clip] + i0
-        w = (frame - i0)[:, None]
+        a, w = self._frame_index(clip, times)
         out = {}
         for key in ("pos", "lin_vel", "ang_vel"):
             x = self._np[key]
@@ -260,8 +260,8 @@ class MotionLibrary:
 
     def state(self, clip: torch.Tensor, times: torch.Tensor) -> MotionState:
         """Reference state of `clip` at `times` seconds (float64), each within [0, length]."""
-        qpos, qvel, _ = self.pose(clip, times)
         a, b, alpha = self._frames(clip, times)
+        qpos, qvel, _ = self._pose(a, b, alpha)
         body = {k: self._lerp(v, a, b, alpha) for k, v in self._body.items() if k != "quat"}
         return MotionState(
             qpos=qpos,

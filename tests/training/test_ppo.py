@@ -1,7 +1,6 @@
 import pytest
 import torch
 
-from tasktokens import keys
 from tasktokens.envs import make_env
 from tasktokens.envs.tasks.tracking import REF_ACTION
 from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
