@@ -12,8 +12,10 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from PIL import Image  # noqa: E402
+
 from tasktokens.envs import make_env  # noqa: E402
-from tasktokens.envs.render import render_rollout  # noqa: E402
+from tasktokens.envs.render import render_rollout, write_video  # noqa: E402
 from tasktokens.envs.tasks import TASKS  # noqa: E402
 
 
@@ -28,18 +30,11 @@ def main() -> None:
     for task in args.tasks.split(","):
         env = make_env(task, 1, seed=args.seed, eval=True).base_env
         frames = render_rollout(env, args.steps)
+        Image.fromarray(frames[-1]).save(args.out / f"{task}.png")
         try:
-            import imageio.v3 as iio
-
-            iio.imwrite(args.out / f"{task}.png", frames[-1])
-            try:
-                iio.imwrite(args.out / f"{task}.mp4", frames, fps=30)
-            except Exception as e:  # no ffmpeg plugin: frames only
-                print(f"{task}: no MP4 ({e})")
-        except ImportError:
-            from PIL import Image
-
-            Image.fromarray(frames[-1]).save(args.out / f"{task}.png")
+            write_video(frames, args.out / f"{task}.mp4", fps=30)
+        except (ImportError, RuntimeError) as e:  # no ffmpeg plugin: the frame only
+            print(f"{task}: no MP4 ({e})")
         print(f"{task}: {len(frames)} frames -> {args.out / task}.png")
 
 

@@ -119,7 +119,8 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     expert.load_state_dict(record["actor"])
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
-                           minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
+                           minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
+                           expert_warmup_frames=args.expert_warmup_frames)
     result = distill(env, expert, student, config, args.run_dir, resume=not args.restart)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
@@ -178,11 +179,101 @@ def _train(args: argparse.Namespace) -> None:
         config = replace(config, num_envs=args.envs, ppo=replace(config.ppo, frames_per_batch=args.envs * 32))
     if args.frames:
         config = replace(config, ppo=replace(config.ppo, total_frames=args.frames))
+    if args.eval_every:
+        config = replace(config, ppo=replace(config.ppo, eval_every_frames=args.eval_every))
     config = replace(config, priors=args.priors)
     run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
-                        resume=not args.restart)
+                        resume=not args.restart, wandb=args.wandb)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+    print(f"curves: {run_dir}/curves.png; checkpoint: {run_dir}/checkpoint.pt")
+
+
+def _policy(args: argparse.Namespace):
+    """(label, actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline."""
+    from tasktokens.training.task_tokens import TaskTokensConfig, build_actor, env_priors, load_policy
+
+    if args.checkpoint and args.jc:
+        raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
+    if args.jc:
+        from tasktokens.envs import make_env
+
+        env = make_env(args.jc, 1, priors="jc")
+        return "jc_only", build_actor("jc_only", env, TaskTokensConfig(), args.bfm), args.jc, "jc_only", "jc"
+    if not args.checkpoint:
+        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+    actor, meta = load_policy(args.checkpoint, args.bfm)
+    priors = meta["tasktokens_config"]["priors"]
+    return meta["method"], actor, meta["task"], meta["method"], env_priors(meta["method"], priors)
+
+
+def _eval(args: argparse.Namespace) -> None:
+    import json
+
+    from tasktokens.training.task_eval import evaluate_task
+    from tasktokens.training.task_tokens import make_eval_env
+
+    label, actor, task, method, priors = _policy(args)
+    result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
+    print(f"{task} / {label}: success {result['success_rate']:.1%} over {int(result['windows'])} windows, "
+          f"return {result['episode_return']:.1f}, task error {result['task_error']:.3f}")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"task": task, "policy": label, **result}, f, indent=1)
+        print(f"wrote {args.out}")
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from tasktokens.training.sweep import sweep, write_sweep
+    from tasktokens.training.task_tokens import make_eval_env
+
+    label, actor, task, method, priors = _policy(args)
+    rows = sweep(actor, lambda transforms: make_eval_env(task, method, priors, args.envs, args.seed,
+                                                         transforms=transforms), args.friction, args.gravity)
+    for row in rows:
+        print(f"friction x{row['friction']:<5} gravity x{row['gravity']:<5} success {row['success_rate']:.1%}")
+    for path in write_sweep({f"{task}/{label}": rows}, args.out):
+        print(f"wrote {path}")
+
+
+def _render(args: argparse.Namespace) -> None:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from tasktokens.envs import make_env
+    from tasktokens.envs.render import render_rollout, write_video
+
+    label, actor, task, method, priors = _policy(args)
+    env = make_env(task, 1, seed=args.seed, eval=True, priors=priors).base_env
+
+    def act(td):
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(td.clone()).get("action")
+
+    frames = render_rollout(env, args.steps, act)
+    write_video(frames, args.out, fps=round(1 / env.control_dt))
+    print(f"{task} / {label}: {len(frames)} frames -> {args.out}")
+
+
+def _plot(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from tasktokens.training.plots import plot_runs
+
+    runs = {}
+    for item in args.runs:
+        label, _, path = item.rpartition("=")
+        runs[label or Path(path).name] = path
+    print(f"wrote {plot_runs(runs, args.out, args.title)}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -220,6 +311,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--horizon", type=int, default=32)
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument("--minibatch", type=int, default=512)
+    p.add_argument("--expert-warmup-frames", type=int, default=300_000,
+                   help="frames over which the expert's action is executed with a share falling from 1 to 0")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=int, default=0)
@@ -237,8 +330,35 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--run-dir", default=None)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
+    p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")
     p.add_argument("--restart", action="store_true")
     p.set_defaults(func=_train)
+    for name, help_text in (("eval", "success rate of a trained policy on the 300-step eval env"),
+                            ("sweep", "a policy's success over friction x gravity scales (OOD)"),
+                            ("render", "a headless MP4 of a policy on its task, goal drawn")):
+        p = sub.add_parser(name, help=help_text)
+        p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
+        p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
+        p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the one trained with / shipped)")
+        p.add_argument("--seed", type=int, default=0)
+        if name == "render":
+            p.add_argument("out", help="the .mp4 to write")
+            p.add_argument("--steps", type=int, default=300)
+        else:
+            p.add_argument("--envs", type=int, default=64, help="eval envs (each one 300-step episode)")
+        if name == "eval":
+            p.add_argument("--out", default=None, help="write the figures as JSON")
+        if name == "sweep":
+            p.add_argument("--friction", type=_floats, default=(0.4, 0.6, 0.8, 1.0, 1.2))
+            p.add_argument("--gravity", type=_floats, default=(1.0, 1.25, 1.5))
+            p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
+        p.set_defaults(func={"eval": _eval, "sweep": _sweep, "render": _render}[name])
+    p = sub.add_parser("plot", help="success and return vs frames of training runs, in one PNG")
+    p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR")
+    p.add_argument("--out", default="runs/curves.png")
+    p.add_argument("--title", default="")
+    p.set_defaults(func=_plot)
     p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM (or stage-1 expert) checkpoint")
     p.add_argument("checkpoint")
     p.add_argument("--out", default=None, help="write the report as JSON here")

@@ -1,8 +1,10 @@
 import os
 
-import pytest
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; read when mujoco is first imported
 
-from tasktokens.envs import MotionLibrary
+import pytest  # noqa: E402
+
+from tasktokens.envs import MotionLibrary  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="session")

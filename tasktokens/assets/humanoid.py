@@ -20,6 +20,8 @@ from functools import lru_cache
 import mujoco
 
 TIMESTEP = 1.0 / 120.0
+ARENA = "2M"  # per-simulation arena: MuJoCo's default (~16 MB here) made 512 envs reserve 8 GB, and a
+# process reserving more than RAM cannot fork; a random-action rollout peaks near 70 kB
 FRAME_SKIP = 4  # physics substeps per 30 Hz control step
 # Armature = ARMATURE_FACTOR * kp * dt^2 per hinge. Factor 1 blew up 230 times in 64 envs x 600
 # uniform-random-action steps, factor 2 never (benchmarks/physics_stability.py, RESULTS.md).
@@ -166,6 +168,7 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
     return f"""<mujoco model="tasktokens_humanoid">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{TIMESTEP!r}" integrator="implicitfast"/>
+  <size memory="{ARENA}"/>
   <visual><global offwidth="640" offheight="480"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1=".25 .3 .35" rgb2=".35 .4 .45" width="512" height="512"/>

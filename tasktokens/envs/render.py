@@ -6,6 +6,7 @@ Needs an OpenGL backend: set MUJOCO_GL=egl (GPU or Mesa) or osmesa before import
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -72,3 +73,19 @@ def _frame(env: HumanoidEnv, renderer: mujoco.Renderer, env_id: int) -> np.ndarr
         mujoco.mjv_initGeom(scene.geoms[scene.ngeom], geom_type, size, pos, mat, rgba)
         scene.ngeom += 1
     return renderer.render().copy()
+
+
+def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 30) -> Path:
+    """Write frames as an MP4 (needs imageio with its ffmpeg plugin: pip install -e ".[video]")."""
+    try:
+        import imageio.v3 as iio
+    except ImportError:
+        raise ImportError('writing MP4 needs imageio[ffmpeg]: pip install -e ".[video]"') from None
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        iio.imwrite(path, np.stack(frames), fps=fps)
+    except Exception as e:
+        raise RuntimeError(f"could not write {path} ({e}); MP4 needs the ffmpeg plugin: "
+                           'pip install -e ".[video]"') from e
+    return path

@@ -21,7 +21,7 @@ from tasktokens import keys
 from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
 from tasktokens.envs.tasks.common import TASK_BODY_POS
 from tasktokens.modules.bfm import BehaviorFoundationModel
-from tasktokens.modules.normalized_mlp import NormalizedMLP
+from tasktokens.modules.normalized_mlp import NormalizedMLP, NormalizedValue
 from tasktokens.modules.task_encoder import TaskEncoder
 from tasktokens.modules.bfm import BFM_INPUTS
 
@@ -116,8 +116,9 @@ def _actor(env, bfm, hidden, num_tokens) -> ProbabilisticActor:
 
 
 def make_critic(env, hidden: Sequence[int] = (1024, 1024, 1024)) -> ValueOperator:
-    """A fresh MLP critic on (state, task goal, pelvis/head), writing state_value."""
+    """A fresh MLP critic on (state, task goal, pelvis/head), writing state_value, with value
+    normalisation (NormalizedValue)."""
     spec = env.observation_spec
     in_keys = [keys.OBSERVATION, keys.TASK_GOAL, TASK_BODY_POS]
     size = sum(spec[k].shape[-1] for k in in_keys)
-    return ValueOperator(NormalizedMLP(size, hidden), in_keys=in_keys)
+    return ValueOperator(NormalizedValue(NormalizedMLP(size, hidden)), in_keys=in_keys)

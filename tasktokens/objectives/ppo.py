@@ -1,6 +1,7 @@
 """The PPO objective of Task Tokens (SPEC section 3): ClipPPOLoss plus the bounds loss.
 
-Clip 0.2, no entropy bonus, clipped value loss, normalised advantages; and, as in the reference
+Clip 0.2, no entropy bonus, clipped value loss, normalised advantages, value normalisation (with a
+NormalizedValue critic, the value loss and its clip live in normalised units); and, as in the reference
 code, a bounds loss 10 * sum(relu(|mu| - 1)^2) that keeps the BFM's action mean inside the action
 range. GAE uses gamma 0.99 and lambda 0.95 and bootstraps on truncation (torchrl's GAE reads
 `terminated` for that, which the envs emit apart from `truncated`).
@@ -13,6 +14,8 @@ from tensordict import TensorDictBase
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from tasktokens.modules.normalized_mlp import NormalizedValue
+
 BOUNDS_COEFF = 10.0
 
 
@@ -23,6 +26,14 @@ class TaskTokensPPOLoss(ClipPPOLoss):
         super().__init__(actor, critic, **kwargs)
         self.bounds_coeff = bounds_coeff
         self._dist = None
+        self._value_norm = next((m for m in critic.modules() if isinstance(m, NormalizedValue)), None)
+
+    def _critic_loss_inputs(self, target_return, state_value, old_state_value):
+        """In normalised units when the critic normalises its value (torchrl's PopArt-style hook)."""
+        if self._value_norm is None:
+            return target_return, state_value, old_state_value
+        norm = self._value_norm.normalize
+        return norm(target_return), norm(state_value), None if old_state_value is None else norm(old_state_value)
 
     def _log_weight(self, tensordict: TensorDictBase, adv_shape: torch.Size):
         out = super()._log_weight(tensordict, adv_shape)

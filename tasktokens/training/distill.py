@@ -3,6 +3,9 @@
 Each iteration the student drives the tracking envs with its own mean action from randomly masked
 prior tokens, the frozen expert labels every visited state with its action mean, and the student is
 trained on the batch by MSE to the labels plus the ramped KL (objectives/distillation.py).
+During a short warm-up (`expert_warmup_frames`) each env executes the expert's action instead with a
+probability falling linearly from 1 to 0 (DAgger's beta mixture): an untrained student falls within
+a few steps, so without it the first batches hold little but falls, which costs CPU hours.
 Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
 checkpoint) and the optimiser state are written atomically every few minutes and at the end.
 """
@@ -35,12 +38,21 @@ class DistillConfig:
     minibatch: int = 512
     lr: float = 2e-4
     kl_ramp_frames: int = 2_000_000
+    expert_warmup_frames: int = 300_000
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         require_positive(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
+        if self.expert_warmup_frames < 0:
+            raise ValueError(f"expert_warmup_frames must be >= 0, got {self.expert_warmup_frames}")
+
+    def expert_share(self, frames: int) -> float:
+        """Probability that an env executes the expert's action at this point of training."""
+        if self.expert_warmup_frames == 0:
+            return 0.0
+        return max(0.0, 1.0 - frames / self.expert_warmup_frames)
 
 
 def _inputs(td: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -97,11 +109,16 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
     try:
         while frames < config.total_frames:
             records = []
+            share = config.expert_share(frames)
             for _ in range(config.steps_per_iteration):
                 masked = masker(td.clone(), episode_start)
                 with torch.no_grad():
                     label = expert(td.clone()).get("loc")
-                    action = student(**_inputs(masked)).clamp(-1.0, 1.0)
+                    action = student(**_inputs(masked))
+                    if share > 0:
+                        steered = torch.rand(n, 1, generator=generator) < share
+                        action = torch.where(steered, label, action)
+                    action = action.clamp(-1.0, 1.0)
                 records.append(TensorDict({**{k: masked.get(v) for k, v in BFM_INPUTS.items()},
                                            "future": _future(td), "label": label}, batch_size=[n]))
                 out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
@@ -118,7 +135,7 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                     optimizer.step()
             _refresh_normalizers(student, batch)
             frames += len(batch)
-            stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta}
+            stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share}
             for name, value in stats.items():
                 logger.log_scalar(name, value, step=frames)
             bar.update(len(batch))

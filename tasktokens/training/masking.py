@@ -1,7 +1,8 @@
 """Random visibility of the prior tokens during distillation (SPEC section 2, MaskedMimic's scheme).
 
 Per env: a random subset of the target entries (bodies and the root entry) is shown, each with its
-translation slot, its rotation slot or both; that choice is kept from step to step with
+translation slot, its rotation slot or both (or, with probability `full_visible`, every entry with
+both slots, so full-body conditioning is in distribution); that choice is kept from step to step with
 probability 0.98 and redrawn otherwise (and at episode starts), so the student sees consistent
 conditioning over a motion. Each near-future token is dropped with probability 0.1 (time gaps),
 the far target is shown with probability 0.5 (SPEC fix: the reference code never showed it, so
@@ -21,14 +22,15 @@ class TargetMasker:
 
     def __init__(self, num_envs: int, generator: torch.Generator | None = None, repeat: float = 0.98,
                  entry_visible: float = 0.5, time_gap: float = 0.1, far_visible: float = 0.5,
-                 text_visible: float = 0.5) -> None:
+                 text_visible: float = 0.5, full_visible: float = 0.2) -> None:
         for name, p in (("repeat", repeat), ("entry_visible", entry_visible), ("time_gap", time_gap),
-                        ("far_visible", far_visible), ("text_visible", text_visible)):
+                        ("far_visible", far_visible), ("text_visible", text_visible),
+                        ("full_visible", full_visible)):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
         self.num_envs, self.generator = num_envs, generator
         self.repeat, self.entry_visible, self.time_gap = repeat, entry_visible, time_gap
-        self.far_visible, self.text_visible = far_visible, text_visible
+        self.far_visible, self.text_visible, self.full_visible = far_visible, text_visible, full_visible
         self.slots = torch.zeros(num_envs, ENTRIES, 2, dtype=torch.bool)
         self.redraw(torch.ones(num_envs, dtype=torch.bool))
 
@@ -41,6 +43,7 @@ class TargetMasker:
         shown = self._rand(n, ENTRIES) < self.entry_visible
         kind = torch.randint(0, 3, (n, ENTRIES), generator=self.generator)  # translation, rotation, both
         slots = torch.stack((kind != 1, kind != 0), dim=-1) & shown.unsqueeze(-1)
+        slots[self._rand(n) < self.full_visible] = True
         self.slots[envs] = slots
 
     def __call__(self, td: TensorDictBase, episode_start: torch.Tensor | None = None) -> TensorDictBase:

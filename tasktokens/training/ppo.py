@@ -4,8 +4,12 @@ Input normalisers (RunningNorm) move only between iterations, from the batch jus
 collection and the PPO epochs the networks run in eval mode, so the policy that collected the data
 is exactly the one whose log-probs the first minibatch compares against (ratio 1 at the start).
 
-Resumable: a checkpoint (networks, optimiser, frame count, config) is written atomically every few
-minutes and at the end; `resume=True` continues from it with the frame count it had. Checkpoints are
+Given an `evaluate` callable, the loop evaluates before training, every `eval_every_frames` and
+at the end, and logs its figures as eval_<name>. Scalars go to a torchrl CSVLogger in the run
+directory and to any extra torchrl loggers (WandbLogger, ...).
+
+Resumable: a checkpoint (networks, optimiser, frame count, config, caller metadata) is written
+atomically every few minutes and at the end; `resume=True` continues from it with the frame count it had. Checkpoints are
 slim: a frozen BFM inside the actor is not stored, only its content hash, and resuming against a
 different BFM is refused.
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,12 +29,14 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
+from torchrl.record.loggers import Logger
 from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_positive
 from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, slim_state_dict
+from tasktokens.modules.normalized_mlp import NormalizedValue
 
 
 @dataclass
@@ -46,22 +53,26 @@ class PPOConfig:
     critic_lr: float | None = None  # None: the actor's
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
+    eval_every_frames: int = 250_000
     seed: int = 0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("total_frames", "frames_per_batch", "epochs", "minibatch"))
+        require_positive(self, ("total_frames", "frames_per_batch", "epochs", "minibatch", "eval_every_frames"))
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
 
 
 @torch.no_grad()
 def _refresh_normalizers(modules, data: TensorDictBase) -> None:
-    """One training-mode pass over the batch, which updates the running statistics only."""
+    """One training-mode pass over the batch, which updates the running input statistics only;
+    and the value-target statistics of a value-normalising critic."""
     flat = data.reshape(-1)
     for module in modules:
         module.train()
         module(flat.clone())
         module.eval()
+        for value_head in (m for m in module.modules() if isinstance(m, NormalizedValue)):
+            value_head.update_targets(flat.get("value_target"))
 
 
 def _episode_stats(data: TensorDictBase) -> dict[str, float]:
@@ -77,7 +88,9 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
 
 
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
-              progress: bool = True, loss: ClipPPOLoss | None = None) -> dict:
+              progress: bool = True, loss: ClipPPOLoss | None = None,
+              evaluate: Callable[[], dict[str, float]] | None = None, loggers: Sequence[Logger] = (),
+              metadata: dict | None = None) -> dict:
     """Train actor and critic on env; returns the last logged statistics (plus frames, seconds).
 
     `loss` defaults to a plain ClipPPOLoss (clip, no entropy bonus, L2 critic, normalised
@@ -107,12 +120,27 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
                                     sampler=SamplerWithoutReplacement(), batch_size=config.minibatch)
-    logger = CSVLogger(exp_name="ppo", log_dir=str(run_dir))
+    loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
     (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
     remaining = max(config.total_frames - frames, 0)
     stats: dict = {}
     if remaining == 0:
         return {"frames": frames, "seconds": 0.0}
+
+    def log(values: dict[str, float]) -> None:
+        for logger in loggers:
+            for name, value in values.items():
+                logger.log_scalar(name, value, step=frames)
+
+    evaluated_at = -1
+
+    def run_eval() -> dict[str, float]:
+        nonlocal evaluated_at
+        results = {f"eval_{k}": v for k, v in evaluate().items()}
+        log(results)
+        evaluated_at = frames
+        return results
+
     collector = Collector(env, actor, frames_per_batch=config.frames_per_batch, total_frames=remaining,
                           auto_register_policy_transforms=False)  # a feed-forward policy needs no InitTracker
     hashes = bfm_hashes(actor)
@@ -121,10 +149,11 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
 
     def save() -> None:
         atomic_save({"actor": slim_state_dict(actor), "bfm_hashes": hashes, "critic": critic.state_dict(),
-                           "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
-                           "stats": stats}, checkpoint)
+                     "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
+                     "stats": stats, "metadata": metadata or {}}, checkpoint)
 
     actor.eval(), critic.eval()  # normalisers fixed while collecting and updating; see the module doc
+    evaluation = run_eval() if evaluate is not None and frames == 0 else {}
     try:
         for data in collector:
             with torch.no_grad():
@@ -140,16 +169,21 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                     optimizer.step()
             _refresh_normalizers((actor, critic), data)
             collector.update_policy_weights_()
-            frames += data.numel()
+            before, frames = frames, frames + data.numel()
             stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
                      "kl": losses["kl_approx"].item()}
-            for name, value in stats.items():
-                logger.log_scalar(name, value, step=frames)
+            log(stats)
+            if evaluate is not None and frames // config.eval_every_frames > before // config.eval_every_frames:
+                evaluation = run_eval()
+            stats.update(evaluation)
             bar.update(data.numel())
-            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items() if k in ("episode_length", "reward_per_step")})
+            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()
+                             if k in ("episode_length", "reward_per_step", "eval_success_rate")})
             if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
                 save()
                 last_save = time.perf_counter()
+        if evaluate is not None and evaluated_at != frames:
+            stats.update(run_eval())
     finally:
         collector.shutdown()
         bar.close()

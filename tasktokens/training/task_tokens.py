@@ -1,22 +1,33 @@
 """Training a task: Task Tokens on a frozen BFM, or a baseline, with the shared PPO loop.
 
 Methods: "task_tokens" (only the task encoder and the critic train), "finetune" (the same graph with
-the whole BFM trainable) and "ppo" (an MLP actor from scratch). The settings come in two named
-configs: CPU-sized defaults that learn on a 2-core machine, and the paper's (SPEC section 3).
+the whole BFM trainable) and "ppo" (an MLP actor from scratch); "jc_only" is the J.C.-only baseline (the
+frozen BFM on the env's hand-made priors, nothing trained), available to evaluation only. The
+settings come in two named configs: CPU-sized defaults that learn on a 2-core machine, and the
+paper's (SPEC section 3). A run evaluates its deterministic policy on the 300-step eval env as it
+trains, logs to CSV (and W&B on request), draws curves.png and checkpoints with the metadata that
+`load_policy` needs to rebuild the actor.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import torch
+
 from tasktokens.envs import make_env
-from tasktokens.modules.actors import make_critic, make_finetune_actor, make_mlp_actor, make_task_token_actor
+from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
+                                       make_task_token_actor)
 from tasktokens.modules.bfm import load_bfm
 from tasktokens.objectives import make_ppo_loss
+from tasktokens.training.plots import plot_runs
 from tasktokens.training.ppo import PPOConfig, train_ppo
+from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
 
 METHODS = ("task_tokens", "finetune", "ppo")
+EVAL_METHODS = (*METHODS, "jc_only")
+EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
 
 
 @dataclass(frozen=True)
@@ -26,6 +37,8 @@ class TaskTokensConfig:
     encoder_hidden: tuple[int, ...] = (256, 256)
     critic_hidden: tuple[int, ...] = (512, 512)
     mlp_hidden: tuple[int, ...] = (1024, 512)
+    eval_envs: int = EVAL_ENVS
+    eval_steps: int | None = None  # None: the eval env's 300-step episode
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(
         total_frames=5_000_000, frames_per_batch=64 * 32, epochs=4, minibatch=512, lr=1e-4, critic_lr=3e-4,
         grad_clip=50.0))
@@ -34,23 +47,81 @@ class TaskTokensConfig:
     def paper() -> "TaskTokensConfig":
         """SPEC section 3: 1024 envs x 32 steps, 6 epochs, minibatch 4096, lr 2e-5 / 1e-4, clip 50."""
         return TaskTokensConfig(num_envs=1024, encoder_hidden=(512, 512, 512), critic_hidden=(1024, 1024, 1024),
-                                ppo=PPOConfig(total_frames=120_000_000, frames_per_batch=1024 * 32, epochs=6,
-                                              minibatch=4096, lr=2e-5, critic_lr=1e-4, grad_clip=50.0))
+                                eval_envs=1024, ppo=PPOConfig(total_frames=120_000_000, frames_per_batch=1024 * 32,
+                                                              epochs=6, minibatch=4096, lr=2e-5, critic_lr=1e-4,
+                                                              grad_clip=50.0, eval_every_frames=5_000_000))
+
+
+def env_priors(method: str, priors: str) -> str:
+    """The prior inputs a method's env emits: none for the MLP baseline, which has no BFM to read them."""
+    return "none" if method == "ppo" else priors
+
+
+def build_actor(method: str, env, config: TaskTokensConfig, bfm_path: str | Path | None = None):
+    """The actor of `method` on `env` (a fresh task encoder / MLP; the BFM from bfm_path or the shipped one)."""
+    if method not in EVAL_METHODS:
+        raise ValueError(f"method must be one of {EVAL_METHODS}, got {method!r}")
+    if method == "ppo":
+        return make_mlp_actor(env, config.mlp_hidden)
+    bfm = load_bfm(bfm_path, frozen=method != "finetune")
+    if method == "jc_only":
+        return make_jc_actor(env, bfm)
+    build = make_task_token_actor if method == "task_tokens" else make_finetune_actor
+    return build(env, bfm, config.encoder_hidden)
+
+
+def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
+                  steps: int | None = None, transforms=()):
+    """The paper's evaluation env (300-step episodes, no fall termination), with optional physics transforms."""
+    env = make_env(task, num_envs, seed=seed + EVAL_SEED_OFFSET, eval=True, priors=env_priors(method, priors),
+                   max_episode_steps=steps)
+    for transform in transforms:
+        env = env.append_transform(transform)
+    return env
 
 
 def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensConfig = TaskTokensConfig(),
-               bfm_path: str | Path | None = None, seed: int = 0, resume: bool = True, progress: bool = True) -> dict:
-    """Train `method` on `task`; returns the PPO loop's last statistics."""
+               bfm_path: str | Path | None = None, seed: int = 0, resume: bool = True, progress: bool = True,
+               wandb: bool = False) -> dict:
+    """Train `method` on `task`; returns the PPO loop's last statistics (with the last evaluation)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    env = make_env(task, config.num_envs, seed=seed, priors=config.priors if method != "ppo" else "none")
-    if method == "ppo":
-        actor = make_mlp_actor(env, config.mlp_hidden)
-    else:
-        bfm = load_bfm(bfm_path, frozen=method == "task_tokens")
-        build = make_task_token_actor if method == "task_tokens" else make_finetune_actor
-        actor = build(env, bfm, config.encoder_hidden)
+    run_dir = Path(run_dir)
+    env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
+    actor = build_actor(method, env, config, bfm_path)
     critic = make_critic(env, config.critic_hidden)
-    ppo = replace(config.ppo, seed=seed)
-    return train_ppo(env, actor, critic, ppo, run_dir, resume=resume, progress=progress,
-                     loss=make_ppo_loss(actor, critic))
+    eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
+    loggers = ()
+    if wandb:
+        from tasktokens.training.loggers import make_wandb_logger
+
+        loggers = (make_wandb_logger(run_dir, f"{task}_{method}_s{seed}"),)
+    metadata = {"task": task, "method": method, "seed": seed, "bfm": str(bfm_path) if bfm_path else None,
+                "tasktokens_config": {k: v for k, v in asdict(config).items() if k != "ppo"}}
+    try:
+        result = train_ppo(env, actor, critic, replace(config.ppo, seed=seed), run_dir, resume=resume,
+                           progress=progress, loss=make_ppo_loss(actor, critic),
+                           evaluate=lambda: evaluate_task(actor, eval_env), loggers=loggers, metadata=metadata)
+    finally:
+        for logger in loggers:
+            logger.experiment.finish()
+    plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
+    return result
+
+
+def load_policy(checkpoint: str | Path, bfm_path: str | Path | None = None):
+    """(actor, metadata) from a `train_task` checkpoint; the BFM from bfm_path, else the one it was
+    trained with, else the shipped one (refused when its hash differs from the checkpoint's)."""
+    record = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    metadata = record.get("metadata") if isinstance(record, dict) else None
+    if not metadata or "task" not in metadata:
+        raise ValueError(f"{checkpoint} is not a task checkpoint of `tasktokens train` (no task metadata)")
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
+    config = TaskTokensConfig(**fields)
+    env = make_env(metadata["task"], 1, priors=env_priors(metadata["method"], config.priors))
+    actor = build_actor(metadata["method"], env, config, bfm_path or metadata["bfm"])
+    from tasktokens.checkpoints import load_slim_state_dict
+
+    load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
+    actor.eval()
+    return actor, {**metadata, "frames": record["frames"]}

@@ -82,3 +82,15 @@ def test_actuators_follow_the_joint_order(model):
     """Action i drives the hinge at qpos[7 + i], so actions line up with qpos and the clips."""
     for a in range(model.nu):
         assert model.jnt_qposadr[model.actuator_trnid[a, 0]] == 7 + a
+
+
+def test_the_arena_is_small_and_ample():
+    """2 MB per simulation (MuJoCo's default reserved 16 MB: 8 GB at 512 envs); random flailing uses a few %."""
+    model = humanoid_model()
+    assert model.narena == 2 * 1024 * 1024
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    for _ in range(1200):
+        data.ctrl[:] = rng.uniform(-3, 3, model.nu)
+        mujoco.mj_step(model, data)
+    assert data.maxuse_arena < model.narena / 10

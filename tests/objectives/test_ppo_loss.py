@@ -40,3 +40,18 @@ def test_bounds_loss_is_zero_inside_the_range_and_grows_outside(motion):
         bfm.decoder[-1].bias.fill_(3.0)  # push mu to ~3
     outside = loss(data)["loss_bounds"]
     assert outside > 10 * 28 * 1.0 and outside > inside
+
+
+def test_value_loss_lives_in_normalised_units(motion):
+    bfm, actor, critic, data = _setup(motion)
+    head = critic.module
+    head.update_targets(torch.tensor([50.0, 150.0]))  # mean 100, std 50
+    assert torch.allclose(head.targets.mean, torch.tensor([100.0])) and torch.allclose(head.std, torch.tensor([50.0]))
+    with torch.no_grad():
+        data.set("state_value", critic(data.clone()).get("state_value"))  # old == new: no clipping
+        data.set("value_target", data.get("state_value") + 25.0)  # half a std above each prediction
+    loss = make_ppo_loss(actor, critic)
+    assert torch.allclose(loss(data)["loss_critic"], torch.tensor(0.25))  # (0.5 std)^2, not 25^2
+    outputs = critic(data.clone()).get("state_value")
+    assert torch.allclose(outputs, 100.0 + 50.0 * head.net(data["observation"], data["task", "goal"],
+                                                              data["task", "body_pos"]), atol=1e-4)

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from tasktokens.envs import make_env
@@ -31,3 +32,11 @@ def test_tiny_distillation_runs_learns_and_resumes(motion, tmp_path):
     out = distill(env, expert, resumed, DistillConfig(total_frames=384, steps_per_iteration=16, epochs=1,
                                                       minibatch=32), tmp_path, resume=True, progress=False)
     assert out["frames"] == 384
+
+
+def test_expert_warmup_share_falls_linearly_to_zero():
+    config = DistillConfig(expert_warmup_frames=1000)
+    assert [config.expert_share(f) for f in (0, 500, 1000, 5000)] == [1.0, 0.5, 0.0, 0.0]
+    assert DistillConfig(expert_warmup_frames=0).expert_share(0) == 0.0
+    with pytest.raises(ValueError, match="expert_warmup_frames"):
+        DistillConfig(expert_warmup_frames=-1)

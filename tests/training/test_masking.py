@@ -31,3 +31,11 @@ def test_choices_repeat_and_are_redrawn_at_episode_starts():
     start[:32] = True
     masker.redraw(start)
     assert torch.equal(masker.slots[32:], before[32:]) and not torch.equal(masker.slots[:32], before[:32])
+
+
+def test_full_body_conditioning_is_drawn_with_its_probability():
+    n = 4096
+    masker = TargetMasker(n, torch.Generator().manual_seed(0), full_visible=0.2)
+    full = masker.slots.flatten(1).all(-1).float().mean()
+    assert 0.17 < full < 0.23  # the random subsets alone would show every slot with prob (1/3)^13
+    assert not TargetMasker(n, torch.Generator().manual_seed(0), full_visible=0.0).slots.flatten(1).all(-1).any()

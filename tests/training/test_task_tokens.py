@@ -1,13 +1,19 @@
+import json
+from dataclasses import replace
+
 import pytest
 import torch
 
+from tasktokens.cli import main
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, save_bfm
+from tasktokens.training.plots import read_scalar
 from tasktokens.training.ppo import PPOConfig
-from tasktokens.training.task_tokens import TaskTokensConfig, train_task
+from tasktokens.training.task_tokens import TaskTokensConfig, load_policy, train_task
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
                  posterior_hidden=(32,), decoder_hidden=(32,))
-SMALL = TaskTokensConfig(num_envs=4, encoder_hidden=(16,), critic_hidden=(16,), mlp_hidden=(16,),
+SMALL = TaskTokensConfig(num_envs=4, encoder_hidden=(16,), critic_hidden=(16,), mlp_hidden=(16,), eval_envs=2,
+                         eval_steps=70,
                          ppo=PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1))
 
 
@@ -27,3 +33,83 @@ def test_unknown_method():
 def test_paper_config():
     paper = TaskTokensConfig.paper()
     assert paper.num_envs == 1024 and paper.ppo.minibatch == 4096 and paper.ppo.lr == 2e-5
+
+
+EVALUATED = replace(SMALL, ppo=replace(SMALL.ppo, total_frames=192, eval_every_frames=128))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny Task Tokens run with periodic evaluation, and its BFM."""
+    root = tmp_path_factory.mktemp("trained")
+    torch.manual_seed(0)
+    save_bfm(BehaviorFoundationModel(TINY), root / "bfm.pt")
+    out = train_task("direction", "task_tokens", root / "run", EVALUATED, bfm_path=root / "bfm.pt", progress=False)
+    return root, out
+
+
+def test_training_evaluates_logs_and_plots(trained):
+    root, out = trained
+    frames, values = read_scalar(root / "run", "eval_success_rate")
+    assert frames == [0.0, 128.0, 192.0]  # before training, at the interval, at the end
+    assert all(0.0 <= v <= 1.0 for v in values) and out["eval_windows"] == 2  # one 70-step window per env
+    assert (root / "run" / "curves.png").stat().st_size > 10_000
+
+
+def test_a_checkpoint_rebuilds_its_policy_and_refuses_another_bfm(trained):
+    root, _ = trained
+    actor, meta = load_policy(root / "run" / "checkpoint.pt")
+    assert meta["task"] == "direction" and meta["method"] == "task_tokens" and meta["frames"] == 192
+    record = torch.load(root / "run" / "checkpoint.pt", weights_only=False)
+    for name, value in record["actor"].items():
+        assert torch.equal(actor.state_dict()[name], value)
+    value_count = next(v for k, v in record["critic"].items() if k.endswith("targets.count"))
+    assert value_count == 192  # the value-target statistics moved with every frame trained on
+    torch.manual_seed(1)
+    save_bfm(BehaviorFoundationModel(TINY), root / "other.pt")
+    with pytest.raises(ValueError, match="trained against BFM"):
+        load_policy(root / "run" / "checkpoint.pt", bfm_path=root / "other.pt")
+    with pytest.raises(ValueError, match="not a task checkpoint"):
+        load_policy(root / "bfm.pt")
+
+
+def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
+    root, _ = trained
+    checkpoint = str(root / "run" / "checkpoint.pt")
+    main(["eval", checkpoint, "--envs", "2", "--out", str(tmp_path / "eval.json")])
+    assert json.loads((tmp_path / "eval.json").read_text())["windows"] == 4  # 300 steps: two windows per env
+    main(["sweep", "--jc", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2", "--friction", "0.4,1.0",
+          "--gravity", "1.5", "--out", str(tmp_path / "sweep")])
+    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["direction/jc_only"]
+    assert [(r["friction"], r["gravity"]) for r in rows] == [(0.4, 1.5), (1.0, 1.5)]
+    assert (tmp_path / "sweep" / "sweep.png").exists() and (tmp_path / "sweep" / "sweep.csv").exists()
+    main(["plot", f"tt={root / 'run'}", "--out", str(tmp_path / "curves.png")])
+    assert (tmp_path / "curves.png").exists()
+    with pytest.raises(SystemExit, match="not both"):
+        main(["eval", checkpoint, "--jc", "direction"])
+
+
+def test_render_writes_an_mp4(trained, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    import mujoco
+
+    try:
+        mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 16, 16).close()
+    except Exception as e:  # no headless OpenGL (EGL) on this machine
+        pytest.skip(f"no headless OpenGL here: {e}")
+    root, _ = trained
+    out = tmp_path / "direction.mp4"
+    main(["render", str(root / "run" / "checkpoint.pt"), str(out), "--steps", "4"])
+    import imageio.v3 as iio
+
+    frames = iio.imread(out)
+    assert frames.shape[0] == 5 and frames.std() > 1  # 4 steps and the first frame, not blank
+
+
+def test_wandb_logging_runs_offline(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    torch.manual_seed(0)
+    out = train_task("direction", "ppo", tmp_path / "run", SMALL, progress=False, wandb=True)
+    assert out["frames"] == 128
+    assert list((tmp_path / "run" / "wandb").glob("offline-run-*"))

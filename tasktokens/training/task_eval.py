@@ -1,0 +1,58 @@
+"""Task evaluation as the paper reports it: the deterministic policy on the 300-step eval env.
+
+Every env starts an episode at step 0 and runs one episode length; success is counted per
+evaluation window (SPEC section 4: a segment of Direction/Steering/Reach, the episode of Strike and
+Long Jump) over the windows that closed, so an episode cut short by a fall (Strike) and restarted
+contributes its finished window only.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from tasktokens import keys
+
+EVAL_ENVS = 64
+
+
+@torch.no_grad()
+def evaluate_task(policy, env: EnvBase, steps: int | None = None) -> dict[str, float]:
+    """Success rate, windows counted, mean episode return and mean task error of `policy` on `env`.
+
+    `policy` is a TensorDictModule (an actor: run with its mean) or any callable td -> td that
+    writes "action". `env` is a make_env(..., eval=True) env; `steps` defaults to its episode length.
+    """
+    base = env.base_env
+    steps = steps if steps is not None else base.max_episode_steps
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    successes = windows = 0
+    returns, errors = [], []
+    td = env.reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(steps):
+            data, td = env.step_and_maybe_reset(_act(policy, td))
+            nxt = data["next"]
+            valid = nxt[keys.SUCCESS_VALID]
+            windows += int(valid.sum())
+            successes += int((nxt[keys.SUCCESS] & valid).sum())
+            errors.append(nxt[keys.TASK_ERROR].mean())
+            done = nxt[keys.DONE].squeeze(-1)
+            if done.any():
+                returns.append(nxt[keys.EPISODE_REWARD][done].flatten())
+    return {
+        "success_rate": successes / windows if windows else float("nan"),
+        "windows": float(windows),
+        "episode_return": float(torch.cat(returns).mean()) if returns else float("nan"),
+        "task_error": float(torch.stack(errors).mean()),
+    }
+
+
+def _act(policy, td: TensorDictBase) -> TensorDictBase:
+    out = policy(td)
+    if keys.ACTION not in out.keys():
+        raise ValueError(f"the policy wrote no {keys.ACTION!r} entry")
+    return out  # the env clips finite actions to its range itself

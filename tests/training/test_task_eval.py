@@ -1,0 +1,29 @@
+import pytest
+import torch
+
+from tasktokens import keys
+from tasktokens.envs import make_env
+from tasktokens.training.task_eval import evaluate_task
+
+
+def _zero_policy(td):
+    return td.set(keys.ACTION, torch.zeros(td.batch_size[0], 28))
+
+
+def test_every_closed_window_is_counted_once():
+    # Direction: segments of 199 steps, so a 300-step episode closes two windows per env
+    env = make_env("direction", 4, seed=0, eval=True)
+    result = evaluate_task(_zero_policy, env)
+    assert result["windows"] == 8
+    assert 0.0 <= result["success_rate"] <= 1.0 and result["task_error"] > 0
+
+
+def test_episode_windows_close_at_the_end():
+    env = make_env("long_jump", 3, seed=0, eval=True)
+    result = evaluate_task(_zero_policy, env)
+    assert result["windows"] >= 3 and result["success_rate"] == 0.0  # a collapsed humanoid jumps nowhere
+
+
+def test_a_policy_without_an_action_is_refused():
+    with pytest.raises(ValueError, match="action"):
+        evaluate_task(lambda td: td, make_env("direction", 1, eval=True), steps=1)
