@@ -176,9 +176,13 @@ def _train(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
     if args.envs:
-        config = replace(config, num_envs=args.envs, ppo=replace(config.ppo, frames_per_batch=args.envs * 32))
+        batch = args.envs * 32
+        config = replace(config, num_envs=args.envs, ppo=replace(config.ppo, frames_per_batch=batch,
+                                                                 minibatch=min(config.ppo.minibatch, batch)))
     if args.frames:
         config = replace(config, ppo=replace(config.ppo, total_frames=args.frames))
+    if args.eval_envs:
+        config = replace(config, eval_envs=args.eval_envs)
     if args.eval_every:
         config = replace(config, ppo=replace(config.ppo, eval_every_frames=args.eval_every))
     config = replace(config, priors=args.priors)
@@ -186,6 +190,9 @@ def _train(args: argparse.Namespace) -> None:
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
                         resume=not args.restart, wandb=args.wandb)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+    if "eval_success_rate" in result:
+        print(f"{args.task} / {args.method} after {result['frames']:,} frames: eval success "
+              f"{result['eval_success_rate']:.1%} over {result['eval_windows']:.0f} windows (300-step episodes)")
     print(f"curves: {run_dir}/curves.png; checkpoint: {run_dir}/checkpoint.pt")
 
 
@@ -331,6 +338,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
+    p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")
     p.add_argument("--restart", action="store_true")
     p.set_defaults(func=_train)

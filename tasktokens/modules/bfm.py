@@ -76,6 +76,19 @@ class BFMConfig:
         return BFMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
+def _state_token_output(layer: nn.TransformerEncoderLayer, x: torch.Tensor, ignored: torch.Tensor) -> torch.Tensor:
+    """The last encoder layer for the state token's query only: the full layer's output at index 0
+    (every token still serves as key and value) without the query-side work of the other T-1
+    tokens, whose outputs nothing reads. About a quarter of the BFM's forward+backward at 3 layers."""
+    if layer.norm_first:
+        raise NotImplementedError("the BFM's layers are post-norm (nn.TransformerEncoderLayer's default)")
+    h = x[:, :1]
+    attended = layer.self_attn(h, x, x, key_padding_mask=ignored, need_weights=False)[0]
+    h = layer.norm1(h + layer.dropout1(attended))
+    h = layer.norm2(h + layer.dropout2(layer.linear2(layer.dropout(layer.activation(layer.linear1(h))))))
+    return h[:, 0]
+
+
 class BehaviorFoundationModel(nn.Module):
     """(state, prior tokens, extra tokens) -> action mean, through a masked transformer."""
 
@@ -115,7 +128,12 @@ class BehaviorFoundationModel(nn.Module):
 
     def prior(self, tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of the latent, read at the state token (index 0)."""
-        feature = self.transformer(tokens, src_key_padding_mask=~visible)[:, 0]  # True = ignored there
+        ignored = ~visible  # the attention's key padding mask: True = not attended to
+        x = tokens
+        *layers, last = self.transformer.layers
+        for layer in layers:
+            x = layer(x, src_key_padding_mask=ignored)
+        feature = _state_token_output(last, x, ignored)
         return self.prior_mu(feature), self.prior_logvar(feature)
 
     def decode(self, observation: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

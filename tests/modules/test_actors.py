@@ -45,6 +45,10 @@ def test_parameter_ratio_with_the_paper_bfm(motion):
     # Our paper-size BFM has 15.9M parameters, not MaskedMimic's 25M (no history, object or terrain
     # tokens; a sparser posterior input), so the ratio is 1.24%, not the paper's < 1%.
     assert tokens / finetune < 0.0125
+    cpu = BehaviorFoundationModel(BFMConfig())  # the CPU default: 101,248 of 2,121,628 = 4.8%
+    cpu_finetune = sum(p.numel() for p in make_finetune_actor(env, cpu).parameters() if p.requires_grad)
+    cpu_tokens = sum(p.numel() for p in make_task_token_actor(env, cpu.freeze()).parameters() if p.requires_grad)
+    assert cpu_tokens / cpu_finetune < 0.05
 
 
 def test_actor_builders_check_the_bfm_state(motion):

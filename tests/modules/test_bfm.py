@@ -38,6 +38,21 @@ def test_masked_tokens_do_not_change_the_output_and_visible_ones_do():
     assert not torch.allclose(model(**shown), base)
 
 
+@pytest.mark.parametrize("training", [False, True])
+def test_the_state_query_shortcut_matches_the_full_transformer(training):
+    model = _model().train(training)
+    tokens, visible = model.tokens(**_inputs(n=6))
+    full = model.transformer(tokens, src_key_padding_mask=~visible)[:, 0]
+    *layers, last = model.transformer.layers
+    x = tokens
+    for layer in layers:
+        x = layer(x, src_key_padding_mask=~visible)
+    from tasktokens.modules.bfm import _state_token_output
+
+    torch.testing.assert_close(_state_token_output(last, x, ~visible), full)
+    torch.testing.assert_close(model.prior(tokens, visible)[0], model.prior_mu(full))
+
+
 def test_frozen_bfm_gets_no_gradient_and_no_update_while_an_extra_token_does():
     model = _model().freeze()
     before = {k: v.clone() for k, v in model.state_dict().items()}

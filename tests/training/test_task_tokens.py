@@ -113,3 +113,12 @@ def test_wandb_logging_runs_offline(tmp_path, monkeypatch):
     out = train_task("direction", "ppo", tmp_path / "run", SMALL, progress=False, wandb=True)
     assert out["frames"] == 128
     assert list((tmp_path / "run" / "wandb").glob("offline-run-*"))
+
+
+def test_cli_train_reports_the_eval_success(trained, tmp_path, capsys):
+    root, _ = trained
+    main(["train", "--task", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2", "--frames", "64",
+          "--eval-envs", "2", "--run-dir", str(tmp_path / "run")])
+    out = capsys.readouterr().out
+    assert "direction / task_tokens after 64 frames: eval success" in out and "over 4 windows" in out
+    assert (tmp_path / "run" / "curves.png").exists()
