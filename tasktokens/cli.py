@@ -375,7 +375,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     try:
         args.func(args)
-    except FileNotFoundError as e:
+    except (FileNotFoundError, ValueError) as e:  # bad input: say what, not a traceback
         raise SystemExit(f"tasktokens {args.command}: {e}") from None
 
 

@@ -87,6 +87,10 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     assert (tmp_path / "curves.png").exists()
     with pytest.raises(SystemExit, match="not both"):
         main(["eval", checkpoint, "--jc", "direction"])
+    with pytest.raises(SystemExit, match="not a task checkpoint"):
+        main(["eval", str(root / "bfm.pt")])
+    with pytest.raises(SystemExit, match="friction scale must be >= 0"):
+        main(["sweep", checkpoint, "--friction", "-1", "--envs", "1"])
 
 
 def test_render_writes_an_mp4(trained, tmp_path):
