@@ -9,9 +9,9 @@ at the end, and logs its figures as eval_<name>. Scalars go to a torchrl CSVLogg
 directory and to any extra torchrl loggers (WandbLogger, ...).
 
 Resumable: a checkpoint (networks, optimiser, frame count, config, caller metadata) is written
-atomically every few minutes and at the end; `resume=True` continues from it with the frame count it had. Checkpoints are
-slim: a frozen BFM inside the actor is not stored, only its content hash, and resuming against a
-different BFM is refused.
+atomically every few minutes and at the end; `resume=True` continues from it with the frame count
+it had. Checkpoints are slim: a frozen BFM inside the actor is not stored, only its content hash,
+and resuming against a different BFM is refused.
 """
 
 from __future__ import annotations
