@@ -102,10 +102,10 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
         result = train_ppo(env, actor, critic, replace(config.ppo, seed=seed), run_dir, resume=resume,
                            progress=progress, loss=make_ppo_loss(actor, critic),
                            evaluate=lambda: evaluate_task(actor, eval_env), loggers=loggers, metadata=metadata)
-    finally:
+    finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too
         for logger in loggers:
             logger.experiment.finish()
-    plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
+        plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
     return result
 
 
