@@ -4,7 +4,7 @@ next to the PPO-from-scratch MLP baseline in the same run.
     python benchmarks/task_tokens_throughput.py --iterations 3 --results benchmarks/RESULTS.md
 
 Per method: a split loop (the rollout stepped by hand, each phase timed: the env's step and reset,
-the actor's sampling forward, then GAE and the PPO epochs with Adam) and the end-to-end rate of the
+the actor's sampling forward, then training/ppo.py's update: GAE and the PPO epochs with Adam) and the end-to-end rate of the
 real training loop (torchrl Collector, training/ppo.py) over the same number of frames. Direction
 with J.C. priors, the CPU defaults of `tasktokens train` (64 envs x 32 steps, 4 epochs of 512).
 """
@@ -25,7 +25,7 @@ from tasktokens.modules import (BFMConfig, BehaviorFoundationModel, load_bfm, ma
                                 make_task_token_actor)
 from tasktokens.modules.bfm import default_bfm_path
 from tasktokens.objectives import make_gae, make_ppo_loss
-from tasktokens.training.ppo import train_ppo
+from tasktokens.training.ppo import minibatch_buffer, ppo_update, train_ppo
 from tasktokens.training.task_tokens import TaskTokensConfig
 
 
@@ -40,7 +40,7 @@ def split_rates(env, actor, critic, config: TaskTokensConfig, iterations: int) -
     ppo = config.ppo
     loss, gae = make_ppo_loss(actor, critic), make_gae(critic)
     params = [p for m in (actor, critic) for p in m.parameters() if p.requires_grad]
-    optimizer = torch.optim.Adam(params, lr=ppo.lr)
+    optimizer, buffer = torch.optim.Adam(params, lr=ppo.lr), minibatch_buffer(ppo)
     steps = ppo.frames_per_batch // config.num_envs
     times = {"sim": 0.0, "policy": 0.0, "update": 0.0}
     td = env.reset()
@@ -57,18 +57,7 @@ def split_rates(env, actor, critic, config: TaskTokensConfig, iterations: int) -
             times["sim"] += time.perf_counter() - t1
             rollout.append(data)
         t0 = time.perf_counter()
-        batch = torch.stack(rollout, dim=1)
-        with torch.no_grad():
-            gae(batch)
-        flat = batch.reshape(-1)
-        for _ in range(ppo.epochs):
-            for idx in torch.randperm(flat.numel()).split(ppo.minibatch):
-                losses = loss(flat[idx])
-                total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                optimizer.zero_grad()
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(params, ppo.grad_clip)
-                optimizer.step()
+        ppo_update(torch.stack(rollout, dim=1), gae, loss, optimizer, buffer, ppo)
         times["update"] += time.perf_counter() - t0
     return {**times, "frames": iterations * steps * config.num_envs}
 

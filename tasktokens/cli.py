@@ -197,7 +197,7 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _policy(args: argparse.Namespace):
-    """(label, actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline."""
+    """(actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline."""
     from tasktokens.training.task_tokens import TaskTokensConfig, build_actor, env_priors, load_policy
 
     if args.checkpoint and args.jc:
@@ -206,12 +206,12 @@ def _policy(args: argparse.Namespace):
         from tasktokens.envs import make_env
 
         env = make_env(args.jc, 1, priors="jc")
-        return "jc_only", build_actor("jc_only", env, TaskTokensConfig(), args.bfm), args.jc, "jc_only", "jc"
+        return build_actor("jc_only", env, TaskTokensConfig(), args.bfm), args.jc, "jc_only", "jc"
     if not args.checkpoint:
         raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
     actor, meta = load_policy(args.checkpoint, args.bfm)
     priors = meta["tasktokens_config"]["priors"]
-    return meta["method"], actor, meta["task"], meta["method"], env_priors(meta["method"], priors)
+    return actor, meta["task"], meta["method"], env_priors(meta["method"], priors)
 
 
 def _eval(args: argparse.Namespace) -> None:
@@ -220,13 +220,13 @@ def _eval(args: argparse.Namespace) -> None:
     from tasktokens.training.task_eval import evaluate_task
     from tasktokens.training.task_tokens import make_eval_env
 
-    label, actor, task, method, priors = _policy(args)
+    actor, task, method, priors = _policy(args)
     result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
-    print(f"{task} / {label}: success {result['success_rate']:.1%} over {int(result['windows'])} windows, "
+    print(f"{task} / {method}: success {result['success_rate']:.1%} over {int(result['windows'])} windows, "
           f"return {result['episode_return']:.1f}, task error {result['task_error']:.3f}")
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"task": task, "policy": label, **result}, f, indent=1)
+            json.dump({"task": task, "policy": method, **result}, f, indent=1)
         print(f"wrote {args.out}")
 
 
@@ -241,12 +241,12 @@ def _sweep(args: argparse.Namespace) -> None:
     from tasktokens.training.sweep import sweep, write_sweep
     from tasktokens.training.task_tokens import make_eval_env
 
-    label, actor, task, method, priors = _policy(args)
+    actor, task, method, priors = _policy(args)
     rows = sweep(actor, lambda transforms: make_eval_env(task, method, priors, args.envs, args.seed,
                                                          transforms=transforms), args.friction, args.gravity)
     for row in rows:
         print(f"friction x{row['friction']:<5} gravity x{row['gravity']:<5} success {row['success_rate']:.1%}")
-    for path in write_sweep({f"{task}/{label}": rows}, args.out):
+    for path in write_sweep({f"{task}/{method}": rows}, args.out):
         print(f"wrote {path}")
 
 
@@ -259,7 +259,7 @@ def _render(args: argparse.Namespace) -> None:
     from tasktokens.envs import make_env
     from tasktokens.envs.render import render_rollout, write_video
 
-    label, actor, task, method, priors = _policy(args)
+    actor, task, method, priors = _policy(args)
     env = make_env(task, 1, seed=args.seed, eval=True, priors=priors).base_env
 
     def act(td):
@@ -268,7 +268,7 @@ def _render(args: argparse.Namespace) -> None:
 
     frames = render_rollout(env, args.steps, act)
     write_video(frames, args.out, fps=round(1 / env.control_dt))
-    print(f"{task} / {label}: {len(frames)} frames -> {args.out}")
+    print(f"{task} / {method}: {len(frames)} frames -> {args.out}")
 
 
 def _plot(args: argparse.Namespace) -> None:

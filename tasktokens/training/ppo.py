@@ -87,6 +87,31 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
     return stats
 
 
+def minibatch_buffer(config: PPOConfig) -> TensorDictReplayBuffer:
+    """One collected batch, served as minibatches without replacement."""
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
+                                  sampler=SamplerWithoutReplacement(), batch_size=config.minibatch)
+
+
+def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer,
+               buffer: TensorDictReplayBuffer, config: PPOConfig) -> TensorDictBase:
+    """GAE on a collected batch, then `config.epochs` passes over it in minibatches: the sum of every
+    "loss_*" term, gradients clipped to `config.grad_clip`, an optimiser step. Returns the last losses."""
+    with torch.no_grad():
+        gae(data)
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for _ in range(config.epochs):
+        buffer.extend(data.reshape(-1))
+        for batch in buffer:
+            losses = loss(batch)
+            total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+            optimizer.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+            optimizer.step()
+    return losses
+
+
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
               progress: bool = True, loss: ClipPPOLoss | None = None,
               evaluate: Callable[[], dict[str, float]] | None = None, loggers: Sequence[Logger] = (),
@@ -118,8 +143,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
         frames = record["frames"]
     torch.manual_seed(config.seed + frames)
     gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
-                                    sampler=SamplerWithoutReplacement(), batch_size=config.minibatch)
+    buffer = minibatch_buffer(config)
     loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
     (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
     remaining = max(config.total_frames - frames, 0)
@@ -156,17 +180,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     evaluation = run_eval() if evaluate is not None and frames == 0 else {}
     try:
         for data in collector:
-            with torch.no_grad():
-                gae(data)
-            for _ in range(config.epochs):
-                buffer.extend(data.reshape(-1))
-                for batch in buffer:
-                    losses = loss(batch)
-                    total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                    optimizer.zero_grad()
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_([p for g in groups for p in g["params"]], config.grad_clip)
-                    optimizer.step()
+            losses = ppo_update(data, gae, loss, optimizer, buffer, config)
             _refresh_normalizers((actor, critic), data)
             collector.update_policy_weights_()
             before, frames = frames, frames + data.numel()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from tasktokens.checkpoints import load_slim_state_dict
 from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
                                        make_task_token_actor)
@@ -120,8 +121,6 @@ def load_policy(checkpoint: str | Path, bfm_path: str | Path | None = None):
     config = TaskTokensConfig(**fields)
     env = make_env(metadata["task"], 1, priors=env_priors(metadata["method"], config.priors))
     actor = build_actor(metadata["method"], env, config, bfm_path or metadata["bfm"])
-    from tasktokens.checkpoints import load_slim_state_dict
-
     load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
     actor.eval()
     return actor, {**metadata, "frames": record["frames"]}
