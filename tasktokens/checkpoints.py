@@ -2,18 +2,36 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
 
 
 def atomic_save(record: dict, path: str | Path) -> None:
-    """torch.save to a temporary file beside `path`, then rename it over `path`."""
+    """torch.save to a temporary file beside `path`, flushed to disk, then renamed over `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(record, tmp)
+    with open(tmp, "wb") as f:
+        torch.save(record, f)
+        f.flush()
+        os.fsync(f.fileno())
     tmp.replace(path)
+
+
+@contextmanager
+def save_at_exit(save: Callable[[], None]) -> Iterator[None]:
+    """Call `save` when the block ends or is stopped (SIGTERM as SystemExit, Ctrl-C), not when it
+    fails: a run that broke keeps its last periodic checkpoint rather than its broken state."""
+    try:
+        yield
+    except (SystemExit, KeyboardInterrupt):
+        save()
+        raise
+    save()
 
 
 def frozen_bfms(module: torch.nn.Module) -> dict[str, torch.nn.Module]:

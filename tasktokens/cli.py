@@ -72,6 +72,25 @@ def _bench(args: argparse.Namespace) -> None:
         print(f"wrote {args.results}")
 
 
+def _resume(args: argparse.Namespace, run_dir: str, checkpoint: str = "checkpoint.pt") -> bool:
+    """Whether a run continues from its checkpoint in run_dir: by default when there is one;
+    --resume insists on one, --restart ignores it."""
+    from pathlib import Path
+
+    if args.resume and args.restart:
+        raise ValueError("--resume and --restart contradict each other: pick one")
+    if args.resume and not (Path(run_dir) / checkpoint).exists():
+        raise FileNotFoundError(f"--resume: {run_dir} has no {checkpoint} to continue from")
+    return not args.restart
+
+
+def _add_resume_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --run-dir, and fail if it has no checkpoint (without a flag, "
+                        "a run continues when there is one)")
+    p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+
+
 def _stop_on_sigterm() -> None:
     """Turn SIGTERM (what `kill` and session ends send) into SystemExit, so that training loops
     run their `finally` and write a last checkpoint."""
@@ -98,7 +117,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
                        minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
-    result = train_ppo(env, actor, critic, config, args.run_dir, resume=not args.restart)
+    result = train_ppo(env, actor, critic, config, args.run_dir, resume=_resume(args, args.run_dir))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -121,7 +140,8 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
                            expert_warmup_frames=args.expert_warmup_frames)
-    result = distill(env, expert, student, config, args.run_dir, resume=not args.restart)
+    result = distill(env, expert, student, config, args.run_dir,
+                     resume=_resume(args, args.run_dir, "distill_state.pt"))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -135,6 +155,8 @@ def _eval_tracking(args: argparse.Namespace) -> None:
 
     record = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     motion = MotionLibrary()
+    if isinstance(record, dict) and (record.get("metadata") or {}).get("task"):
+        raise ValueError(f"{args.checkpoint} is a `tasktokens train` checkpoint: evaluate it with `tasktokens eval`")
     if "actor" in record:  # a stage-1 expert checkpoint
         from tasktokens.modules.expert import make_tracking_expert
 
@@ -188,7 +210,7 @@ def _train(args: argparse.Namespace) -> None:
     config = replace(config, priors=args.priors)
     run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
-                        resume=not args.restart, wandb=args.wandb)
+                        resume=_resume(args, run_dir), wandb=args.wandb)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
     if "eval_success_rate" in result:
         print(f"{args.task} / {args.method} after {result['frames']:,} frames: eval success "
@@ -307,7 +329,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    _add_resume_flags(p)
     p.set_defaults(func=_pretrain_expert)
     p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
     p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
@@ -324,7 +346,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--restart", action="store_true")
+    _add_resume_flags(p)
     p.set_defaults(func=_pretrain_distill)
     p = sub.add_parser("train", help="train a Task Token (or a baseline) on a task")
     p.add_argument("--task", required=True, choices=["direction", "steering", "reach", "strike", "long_jump"])
@@ -340,7 +362,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
     p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")
-    p.add_argument("--restart", action="store_true")
+    _add_resume_flags(p)
     p.set_defaults(func=_train)
     for name, help_text in (("eval", "success rate of a trained policy on the 300-step eval env"),
                             ("sweep", "a policy's success over friction x gravity scales (OOD)"),

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
 
 from tasktokens.checkpoints import atomic_save
@@ -40,6 +41,11 @@ FORMAT_VERSION = 1
 # forward's argument names -> the TensorDict keys the env writes them under
 BFM_INPUTS = {"observation": keys.OBSERVATION, "targets": TARGETS, "target_slots": TARGET_SLOTS,
               "target_mask": TARGET_MASK, "text": TEXT, "text_mask": TEXT_MASK}
+
+
+def bfm_inputs(td: TensorDictBase) -> dict[str, torch.Tensor]:
+    """The BFM's forward arguments from an env TensorDict: `bfm(**bfm_inputs(td))`."""
+    return {name: td.get(key) for name, key in BFM_INPUTS.items()}
 
 
 @dataclass(frozen=True)
@@ -238,4 +244,4 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
     return model.freeze() if frozen else model
 
 
-__all__ = ["BFM_INPUTS", "BFMConfig", "BehaviorFoundationModel", "content_hash", "load_bfm", "save_bfm"]
+__all__ = ["BFM_INPUTS", "BFMConfig", "BehaviorFoundationModel", "bfm_inputs", "content_hash", "load_bfm", "save_bfm"]

@@ -24,9 +24,9 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_positive
-from tasktokens.checkpoints import atomic_save
+from tasktokens.checkpoints import atomic_save, save_at_exit
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
-from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, load_bfm, save_bfm
+from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
 from tasktokens.training.masking import TargetMasker
 
@@ -55,10 +55,6 @@ class DistillConfig:
         return max(0.0, 1.0 - frames / self.expert_warmup_frames)
 
 
-def _inputs(td: TensorDictBase) -> dict[str, torch.Tensor]:
-    return {name: td.get(key) for name, key in BFM_INPUTS.items()}
-
-
 def _future(td: TensorDictBase) -> torch.Tensor:
     """The unmasked sparse future, flat: what the posterior sees."""
     targets = torch.cat((td.get(TARGETS), td.get(TARGET_SLOTS).to(td.get(TARGETS).dtype)), -1)
@@ -84,7 +80,11 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
     optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
     frames = 0
     if resume and state_path.exists():
-        student.load_state_dict(load_bfm(student_path, frozen=False).state_dict())
+        saved = load_bfm(student_path, frozen=False)
+        if saved.config != student.config:
+            raise ValueError(f"{student_path} is a BFM of another size ({saved.config} there, {student.config} "
+                             f"here); restart (--restart) or use another run directory")
+        student.load_state_dict(saved.state_dict())
         record = torch.load(state_path, weights_only=False)
         optimizer.load_state_dict(record["optimizer"])
         frames = record["frames"]
@@ -107,43 +107,43 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
     td = env.reset()
     episode_start = torch.ones(n, dtype=torch.bool)
     try:
-        while frames < config.total_frames:
-            records = []
-            share = config.expert_share(frames)
-            for _ in range(config.steps_per_iteration):
-                masked = masker(td.clone(), episode_start)
-                with torch.no_grad():
-                    label = expert(td.clone()).get("loc")
-                    action = student(**_inputs(masked))
-                    if share > 0:
-                        steered = torch.rand(n, 1, generator=generator) < share
-                        action = torch.where(steered, label, action)
-                    action = action.clamp(-1.0, 1.0)
-                records.append(TensorDict({**{k: masked.get(v) for k, v in BFM_INPUTS.items()},
-                                           "future": _future(td), "label": label}, batch_size=[n]))
-                out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
-                episode_start = out["next", keys.DONE].reshape(n)
-            batch = torch.cat(records)
-            beta = kl_coefficient(frames, config.kl_ramp_frames)
-            for _ in range(config.epochs):
-                for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
-                    mb = batch[idx]
-                    losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta)
-                    optimizer.zero_grad()
-                    losses["loss"].backward()
-                    torch.nn.utils.clip_grad_norm_(student.parameters(), config.grad_clip)
-                    optimizer.step()
-            _refresh_normalizers(student, batch)
-            frames += len(batch)
-            stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share}
-            for name, value in stats.items():
-                logger.log_scalar(name, value, step=frames)
-            bar.update(len(batch))
-            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()})
-            if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
-                save()
-                last_save = time.perf_counter()
+        with save_at_exit(save):
+            while frames < config.total_frames:
+                records = []
+                share = config.expert_share(frames)
+                for _ in range(config.steps_per_iteration):
+                    inputs = bfm_inputs(masker(td.clone(), episode_start))
+                    with torch.no_grad():
+                        label = expert(td.clone()).get("loc")
+                        action = student(**inputs)
+                        if share > 0:
+                            steered = torch.rand(n, 1, generator=generator) < share
+                            action = torch.where(steered, label, action)
+                        action = action.clamp(-1.0, 1.0)
+                    records.append(TensorDict({**inputs,
+                                               "future": _future(td), "label": label}, batch_size=[n]))
+                    out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
+                    episode_start = out["next", keys.DONE].reshape(n)
+                batch = torch.cat(records)
+                beta = kl_coefficient(frames, config.kl_ramp_frames)
+                for _ in range(config.epochs):
+                    for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
+                        mb = batch[idx]
+                        losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta)
+                        optimizer.zero_grad()
+                        losses["loss"].backward()
+                        torch.nn.utils.clip_grad_norm_(student.parameters(), config.grad_clip)
+                        optimizer.step()
+                _refresh_normalizers(student, batch)
+                frames += len(batch)
+                stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share}
+                for name, value in stats.items():
+                    logger.log_scalar(name, value, step=frames)
+                bar.update(len(batch))
+                bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()})
+                if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
+                    save()
+                    last_save = time.perf_counter()
     finally:
         bar.close()
-        save()
     return {**stats, "frames": frames, "seconds": time.perf_counter() - start}

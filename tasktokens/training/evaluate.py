@@ -17,8 +17,10 @@ from tensordict import TensorDictBase
 
 from tasktokens import keys
 from tasktokens.envs import MotionLibrary, make_env
-from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TEXT, TEXT_MASK
+from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, NUM_TARGETS, TEXT, TEXT_MASK
 from tasktokens.envs.tasks import TrackingTask
+from tasktokens.modules.bfm import bfm_inputs
+from tasktokens.training.masking import show_targets
 
 SUCCESS_DRIFT = 0.5
 MAX_STEPS = 300
@@ -31,8 +33,6 @@ Policy = Callable[[TensorDictBase], torch.Tensor]
 
 def bfm_policy(bfm, conditioning: str) -> Policy:
     """The BFM's mean action with only the `conditioning` entries of the near-future tokens shown."""
-    from tasktokens.modules.bfm import BFM_INPUTS
-
     if conditioning not in CONDITIONING:
         raise ValueError(f"conditioning must be one of {sorted(CONDITIONING)}, got {conditioning!r}")
     entries = torch.zeros(ENTRIES, 2, dtype=torch.bool)
@@ -41,18 +41,20 @@ def bfm_policy(bfm, conditioning: str) -> Policy:
     def act(td: TensorDictBase) -> torch.Tensor:
         td = td.clone()
         n = td.batch_size[0]
-        visible = torch.zeros(n, NEAR_STEPS + 1, dtype=torch.bool)
-        visible[:, :NEAR_STEPS] = True
-        td.set(TARGET_MASK, visible)
-        td.set(TARGET_SLOTS, td.get(TARGET_SLOTS) & entries.flatten() & visible.unsqueeze(-1))
+        near = torch.zeros(n, NUM_TARGETS, dtype=torch.bool)
+        near[:, :NEAR_STEPS] = True
+        show_targets(td, entries.expand(n, -1, -1), near)
         td.set(TEXT_MASK, torch.zeros(n, 1, dtype=torch.bool))
         with torch.no_grad():
-            return bfm(**{name: td.get(key) for name, key in BFM_INPUTS.items()})
+            return bfm(**bfm_inputs(td))
 
     return act
 
 
 def expert_policy(expert) -> Policy:
+    """The expert's mean action; eval mode, so its observation normaliser stays as trained."""
+    expert.eval()
+
     def act(td: TensorDictBase) -> torch.Tensor:
         with torch.no_grad():
             return expert(td.clone()).get("loc")
@@ -110,7 +112,6 @@ def zero_shot_walk(bfm, steps: int = MAX_STEPS, num_envs: int = 16) -> float:
     """Forward root speed (m/s, along each episode's start heading) with only the text
     "a person walks forward" shown: no joint targets."""
     from tasktokens.envs.text import WALK_FORWARD, embed
-    from tasktokens.modules.bfm import BFM_INPUTS
 
     env = make_env("upright", num_envs, seed=0, priors="text", terminate_on_fall=False, max_episode_steps=steps + 1)
     td = env.reset()
@@ -121,7 +122,7 @@ def zero_shot_walk(bfm, steps: int = MAX_STEPS, num_envs: int = 16) -> float:
     for _ in range(steps):
         td.set(TEXT, text)
         with torch.no_grad():
-            action = bfm(**{name: td.get(key) for name, key in BFM_INPUTS.items()})
+            action = bfm(**bfm_inputs(td))
         _, td = env.step_and_maybe_reset(td.set(keys.ACTION, action.clamp(-1.0, 1.0)))
     moved = base.sim.body_arrays().pos[:, 0, :2] - start
     forward = moved[:, 0] * np.cos(yaw) + moved[:, 1] * np.sin(yaw)

@@ -56,16 +56,24 @@ class TargetMasker:
         token = torch.ones(self.num_envs, NUM_TARGETS, dtype=torch.bool)
         token[:, :NEAR_STEPS] = self._rand(self.num_envs, NEAR_STEPS) >= self.time_gap
         token[:, NEAR_STEPS] = self._rand(self.num_envs) < self.far_visible
-        slots = self.slots.unsqueeze(1) & token[..., None, None]
-        visible = token & slots.flatten(2).any(-1) & td.get(TARGET_MASK)
-        slots = slots.flatten(2) & td.get(TARGET_SLOTS) & visible.unsqueeze(-1)
-        td.set(TARGET_SLOTS, slots)
-        td.set(TARGET_MASK, visible)
-        td.set(TARGETS, td.get(TARGETS) * _feature_mask(slots, visible).to(td.get(TARGETS).dtype))
+        show_targets(td, self.slots, token)
         text = (self._rand(self.num_envs, 1) < self.text_visible) & td.get(TEXT_MASK)
         td.set(TEXT_MASK, text)
         td.set(TEXT, td.get(TEXT) * text)
         return td
+
+
+def show_targets(td: TensorDictBase, slots: torch.Tensor, token: torch.Tensor) -> TensorDictBase:
+    """Show only the chosen target entries, in place: `slots` (N, ENTRIES, 2) bool picks each
+    entry's translation / rotation slot, `token` (N, NUM_TARGETS) bool the target tokens. Hidden
+    slots get zero features and a token with no slot left is masked, as in the env's own priors."""
+    shown = slots.unsqueeze(1) & token[..., None, None]
+    visible = token & shown.flatten(2).any(-1) & td.get(TARGET_MASK)
+    shown = shown.flatten(2) & td.get(TARGET_SLOTS) & visible.unsqueeze(-1)
+    td.set(TARGET_SLOTS, shown)
+    td.set(TARGET_MASK, visible)
+    td.set(TARGETS, td.get(TARGETS) * _feature_mask(shown, visible).to(td.get(TARGETS).dtype))
+    return td
 
 
 def _feature_mask(slots: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:

@@ -14,12 +14,19 @@ CURVES = (("eval_success_rate", "eval success rate (300-step episodes)"),
 
 
 def read_scalar(run_dir: str | Path, name: str) -> tuple[list[float], list[float]]:
-    """(frames, values) of one logged scalar of a run; empty lists when it was never logged."""
+    """(frames, values) of one logged scalar of a run; empty lists when it was never logged.
+
+    The logger appends, so a run resumed from a checkpoint older than its last rows (or restarted)
+    logs frame counts again: a row supersedes the earlier rows at the same or later frames."""
     path = Path(run_dir) / "ppo" / "scalars" / f"{name}.csv"
     if not path.exists():
         return [], []
+    rows: list[tuple[float, float]] = []
     with open(path) as f:
-        rows = [(float(step), float(value)) for step, value in csv.reader(f) if step]
+        for step, value in (r for r in csv.reader(f) if r and r[0]):
+            while rows and rows[-1][0] >= float(step):
+                rows.pop()
+            rows.append((float(step), float(value)))
     return [r[0] for r in rows], [r[1] for r in rows]
 
 

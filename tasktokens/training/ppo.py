@@ -28,15 +28,15 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
 from torchrl.record.loggers import Logger
 from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_positive
-from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, slim_state_dict
+from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, save_at_exit, slim_state_dict
 from tasktokens.modules.normalized_mlp import NormalizedValue
+from tasktokens.objectives.ppo import make_gae
 
 
 @dataclass
@@ -112,6 +112,26 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
     return losses
 
 
+def _resume(checkpoint: Path, actor, critic, optimizer: torch.optim.Optimizer) -> int:
+    """Load a checkpoint into the networks and Adam's moments; returns its frame count. The learning
+    rates stay the config's (Adam's saved state would restore the old ones)."""
+    record = torch.load(checkpoint, weights_only=False)
+    try:
+        load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
+        critic.load_state_dict(record["critic"])
+    except RuntimeError as e:  # missing keys or other shapes: not this network's checkpoint
+        raise ValueError(f"{checkpoint} does not fit these networks ({str(e).splitlines()[0]} ...); "
+                         f"restart (--restart) or use another run directory") from None
+    lrs = [group["lr"] for group in optimizer.param_groups]
+    try:
+        optimizer.load_state_dict(record["optimizer"])
+    except ValueError as e:  # a checkpoint from before per-network learning rates
+        warnings.warn(f"optimiser state not restored ({e}); Adam's moments start afresh", stacklevel=2)
+    for group, lr in zip(optimizer.param_groups, lrs):
+        group["lr"] = lr
+    return record["frames"]
+
+
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
               progress: bool = True, loss: ClipPPOLoss | None = None,
               evaluate: Callable[[], dict[str, float]] | None = None, loggers: Sequence[Logger] = (),
@@ -131,18 +151,15 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     groups = [{"params": [p for p in m.parameters() if p.requires_grad], "lr": lr}
               for m, lr in ((actor, config.lr), (critic, config.critic_lr or config.lr))]
     optimizer = torch.optim.Adam(groups)
+    num_envs = env.batch_size.numel()
+    if config.frames_per_batch % num_envs:
+        raise ValueError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of the env count "
+                         f"({num_envs}): torchrl's Collector would round the batch up past the storage")
     frames = 0
     if resume and checkpoint.exists():
-        record = torch.load(checkpoint, weights_only=False)
-        load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
-        critic.load_state_dict(record["critic"])
-        try:
-            optimizer.load_state_dict(record["optimizer"])
-        except ValueError as e:  # a checkpoint from before per-network learning rates
-            warnings.warn(f"optimiser state not restored ({e}); Adam's moments start afresh", stacklevel=2)
-        frames = record["frames"]
+        frames = _resume(checkpoint, actor, critic, optimizer)
     torch.manual_seed(config.seed + frames)
-    gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
+    gae = make_gae(critic, config.gamma, config.lmbda)
     buffer = minibatch_buffer(config)
     loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
     (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
@@ -179,27 +196,27 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     actor.eval(), critic.eval()  # normalisers fixed while collecting and updating; see the module doc
     evaluation = run_eval() if evaluate is not None and frames == 0 else {}
     try:
-        for data in collector:
-            losses = ppo_update(data, gae, loss, optimizer, buffer, config)
-            _refresh_normalizers((actor, critic), data)
-            collector.update_policy_weights_()
-            before, frames = frames, frames + data.numel()
-            stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
-                     "kl": losses["kl_approx"].item()}
-            log(stats)
-            if evaluate is not None and frames // config.eval_every_frames > before // config.eval_every_frames:
-                evaluation = run_eval()
-            stats.update(evaluation)
-            bar.update(data.numel())
-            bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()
-                             if k in ("episode_length", "reward_per_step", "eval_success_rate")})
-            if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
-                save()
-                last_save = time.perf_counter()
-        if evaluate is not None and evaluated_at != frames:
-            stats.update(run_eval())
+        with save_at_exit(save):
+            for data in collector:
+                losses = ppo_update(data, gae, loss, optimizer, buffer, config)
+                _refresh_normalizers((actor, critic), data)
+                collector.update_policy_weights_()
+                before, frames = frames, frames + data.numel()
+                stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
+                         "kl": losses["kl_approx"].item()}
+                log(stats)
+                if evaluate is not None and frames // config.eval_every_frames > before // config.eval_every_frames:
+                    evaluation = run_eval()
+                stats.update(evaluation)
+                bar.update(data.numel())
+                bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()
+                                 if k in ("episode_length", "reward_per_step", "eval_success_rate")})
+                if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
+                    save()
+                    last_save = time.perf_counter()
+            if evaluate is not None and evaluated_at != frames:
+                stats.update(run_eval())
     finally:
         collector.shutdown()
         bar.close()
-        save()
     return {**stats, "frames": frames, "seconds": time.perf_counter() - start}

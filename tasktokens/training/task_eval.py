@@ -1,9 +1,10 @@
 """Task evaluation as the paper reports it: the deterministic policy on the 300-step eval env.
 
-Every env starts an episode at step 0 and runs one episode length; success is counted per
-evaluation window (SPEC section 4: a segment of Direction/Steering/Reach, the episode of Strike and
-Long Jump) over the windows that closed, so an episode cut short by a fall (Strike) and restarted
-contributes its finished window only.
+Every env plays one episode from step 0 (one episode length); success is counted per evaluation
+window (SPEC section 4: a segment of Direction/Steering/Reach, the episode of Strike and Long Jump)
+over the windows that closed in those first episodes. An episode that ends early (Strike's illegal
+hit, Long Jump's landing) counts once: the env's restarted episodes are not counted, or envs that
+fail fast would weigh more than envs that play to the end.
 """
 
 from __future__ import annotations
@@ -32,27 +33,34 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None) -> dict[str, f
     successes = windows = 0
     returns, errors = [], []
     td = env.reset()
+    first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
+            if not first.any():
+                break
             data, td = env.step_and_maybe_reset(_act(policy, td))
             nxt = data["next"]
-            valid = nxt[keys.SUCCESS_VALID]
+            valid = nxt[keys.SUCCESS_VALID].squeeze(-1) & first
             windows += int(valid.sum())
-            successes += int((nxt[keys.SUCCESS] & valid).sum())
-            errors.append(nxt[keys.TASK_ERROR].mean())
-            done = nxt[keys.DONE].squeeze(-1)
-            if done.any():
-                returns.append(nxt[keys.EPISODE_REWARD][done].flatten())
+            successes += int((nxt[keys.SUCCESS].squeeze(-1) & valid).sum())
+            errors.append(nxt[keys.TASK_ERROR].squeeze(-1)[first])
+            done = nxt[keys.DONE].squeeze(-1) & first
+            returns.append(nxt[keys.EPISODE_REWARD].squeeze(-1)[done])
+            first &= ~done
+    returns = torch.cat(returns)
     return {
         "success_rate": successes / windows if windows else float("nan"),
         "windows": float(windows),
-        "episode_return": float(torch.cat(returns).mean()) if returns else float("nan"),
-        "task_error": float(torch.stack(errors).mean()),
+        "episode_return": float(returns.mean()) if returns.numel() else float("nan"),
+        "task_error": float(torch.cat(errors).mean()),
     }
 
 
 def _act(policy, td: TensorDictBase) -> TensorDictBase:
     out = policy(td)
+    if not isinstance(out, TensorDictBase):
+        raise ValueError(f"the policy must return the TensorDict with {keys.ACTION!r} written, "
+                         f"got {type(out).__name__}")
     if keys.ACTION not in out.keys():
         raise ValueError(f"the policy wrote no {keys.ACTION!r} entry")
     return out  # the env clips finite actions to its range itself

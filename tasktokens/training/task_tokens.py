@@ -21,6 +21,7 @@ from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
                                        make_task_token_actor)
 from tasktokens.modules.bfm import load_bfm
+from tasktokens.modules.task_encoder import PAPER_HIDDEN
 from tasktokens.objectives import make_ppo_loss
 from tasktokens.training.plots import plot_runs
 from tasktokens.training.ppo import PPOConfig, train_ppo
@@ -29,6 +30,10 @@ from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
 METHODS = ("task_tokens", "finetune", "ppo")
 EVAL_METHODS = (*METHODS, "jc_only")
 EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
+# What a run is: resuming a checkpoint that differs in one of these would continue another run (the
+# BFM is checked by its hash when the actor loads).
+RUN_IDENTITY = ("task", "method", "seed")
+ARCHITECTURE = ("priors", "encoder_hidden", "critic_hidden", "mlp_hidden")
 
 
 @dataclass(frozen=True)
@@ -42,15 +47,16 @@ class TaskTokensConfig:
     eval_steps: int | None = None  # None: the eval env's 300-step episode
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(
         total_frames=5_000_000, frames_per_batch=64 * 32, epochs=4, minibatch=512, lr=1e-4, critic_lr=3e-4,
-        grad_clip=50.0))
+        grad_clip=50.0, critic_coeff=1.0))
 
     @staticmethod
     def paper() -> "TaskTokensConfig":
         """SPEC section 3: 1024 envs x 32 steps, 6 epochs, minibatch 4096, lr 2e-5 / 1e-4, clip 50."""
-        return TaskTokensConfig(num_envs=1024, encoder_hidden=(512, 512, 512), critic_hidden=(1024, 1024, 1024),
+        return TaskTokensConfig(num_envs=1024, encoder_hidden=PAPER_HIDDEN, critic_hidden=(1024, 1024, 1024),
                                 eval_envs=1024, ppo=PPOConfig(total_frames=120_000_000, frames_per_batch=1024 * 32,
                                                               epochs=6, minibatch=4096, lr=2e-5, critic_lr=1e-4,
-                                                              grad_clip=50.0, eval_every_frames=5_000_000))
+                                                              grad_clip=50.0, critic_coeff=1.0,
+                                                              eval_every_frames=5_000_000))
 
 
 def env_priors(method: str, priors: str) -> str:
@@ -99,9 +105,13 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
         loggers = (make_wandb_logger(run_dir, f"{task}_{method}_s{seed}"),)
     metadata = {"task": task, "method": method, "seed": seed, "bfm": str(bfm_path) if bfm_path else None,
                 "tasktokens_config": {k: v for k, v in asdict(config).items() if k != "ppo"}}
+    if resume:
+        check_resumable(run_dir / "checkpoint.pt", metadata)
     try:
         result = train_ppo(env, actor, critic, replace(config.ppo, seed=seed), run_dir, resume=resume,
-                           progress=progress, loss=make_ppo_loss(actor, critic),
+                           progress=progress,
+                           loss=make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon,
+                                              critic_coeff=config.ppo.critic_coeff),
                            evaluate=lambda: evaluate_task(actor, eval_env), loggers=loggers, metadata=metadata)
     finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too
         for logger in loggers:
@@ -110,15 +120,45 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     return result
 
 
+def _saved_config(metadata: dict) -> dict:
+    """The TaskTokensConfig fields (less ppo) a checkpoint's metadata holds, lists back to tuples."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
+
+
+def _read_task_checkpoint(checkpoint: str | Path) -> dict:
+    record = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if not isinstance(record, dict) or "task" not in (record.get("metadata") or {}):
+        raise ValueError(f"{checkpoint} is not a task checkpoint of `tasktokens train` (no task metadata)")
+    return record
+
+
+def check_resumable(checkpoint: Path, metadata: dict) -> None:
+    """Refuse to resume `checkpoint` into a run with another task, method, seed or network shape."""
+    if not checkpoint.exists():
+        return
+    try:
+        old = _read_task_checkpoint(checkpoint)["metadata"]
+    except ValueError as e:
+        raise ValueError(f"{e}; pass restart (--restart) or another run directory") from None
+
+    def describe(meta: dict) -> dict:
+        config = _saved_config(meta)
+        return {**{k: meta.get(k) for k in RUN_IDENTITY}, **{k: config.get(k) for k in ARCHITECTURE}}
+
+    before, now = describe(old), describe(metadata)
+    differ = {k: (before[k], now[k]) for k in before if before[k] != now[k]}
+    if differ:
+        changes = ", ".join(f"{k}: {a!r} there, {b!r} here" for k, (a, b) in differ.items())
+        raise ValueError(f"{checkpoint} belongs to another run ({changes}); pass restart (--restart) "
+                         f"or another run directory")
+
+
 def load_policy(checkpoint: str | Path, bfm_path: str | Path | None = None):
     """(actor, metadata) from a `train_task` checkpoint; the BFM from bfm_path, else the one it was
     trained with, else the shipped one (refused when its hash differs from the checkpoint's)."""
-    record = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    metadata = record.get("metadata") if isinstance(record, dict) else None
-    if not metadata or "task" not in metadata:
-        raise ValueError(f"{checkpoint} is not a task checkpoint of `tasktokens train` (no task metadata)")
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
-    config = TaskTokensConfig(**fields)
+    record = _read_task_checkpoint(checkpoint)
+    metadata = record["metadata"]
+    config = TaskTokensConfig(**_saved_config(metadata))
     env = make_env(metadata["task"], 1, priors=env_priors(metadata["method"], config.priors))
     actor = build_actor(metadata["method"], env, config, bfm_path or metadata["bfm"])
     load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))

@@ -6,7 +6,7 @@ import torch
 
 from tasktokens.envs import make_env
 from tasktokens.modules import load_bfm
-from tasktokens.modules.bfm import BFM_INPUTS, content_hash, default_bfm_path
+from tasktokens.modules.bfm import bfm_inputs, content_hash, default_bfm_path
 
 
 def test_the_shipped_bfm_loads_frozen_with_its_metrics(motion):
@@ -19,5 +19,5 @@ def test_the_shipped_bfm_loads_frozen_with_its_metrics(motion):
     assert report["training"]["distillation_frames"] == bfm.metrics["training"]["distillation_frames"] > 0
     td = make_env("tracking", 8, seed=0, priors="jc+text", motion=motion).reset()
     with torch.no_grad():
-        action = bfm(**{name: td.get(key) for name, key in BFM_INPUTS.items()})
+        action = bfm(**bfm_inputs(td))
     assert action.shape == (8, 28) and torch.isfinite(action).all()

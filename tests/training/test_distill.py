@@ -32,6 +32,9 @@ def test_tiny_distillation_runs_learns_and_resumes(motion, tmp_path):
     out = distill(env, expert, resumed, DistillConfig(total_frames=384, steps_per_iteration=16, epochs=1,
                                                       minibatch=32), tmp_path, resume=True, progress=False)
     assert out["frames"] == 384
+    other = BehaviorFoundationModel(BFMConfig(width=8, layers=1, heads=2, ffn=16, token_hidden=(8,)))
+    with pytest.raises(ValueError, match="BFM of another size"):
+        distill(env, expert, other, config, tmp_path, resume=True, progress=False)
 
 
 def test_expert_warmup_share_falls_linearly_to_zero():

@@ -43,3 +43,19 @@ def test_bad_conditioning_and_drift_are_refused():
         bfm_policy(BehaviorFoundationModel(TINY), "telepathic")
     with pytest.raises(ValueError, match="drift"):
         TrackingTask(drift=0.0)
+
+
+def test_sparse_conditioning_hides_the_other_bodies_features(two_clips):
+    """Under sparse conditioning, what a foot's targets say cannot change the action."""
+    from tasktokens.envs import make_env
+    from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES, TARGETS
+
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).eval()
+    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    foot = CONDITIONABLE_BODIES.index("right_foot") * BODY_FEATURES
+    moved = td.clone()
+    moved.get(TARGETS)[..., foot : foot + 6] += 1.0  # the foot's translation features
+    sparse, full = bfm_policy(bfm, "sparse"), bfm_policy(bfm, "full")
+    assert torch.equal(sparse(td), sparse(moved))
+    assert not torch.equal(full(td), full(moved))

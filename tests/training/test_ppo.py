@@ -33,6 +33,48 @@ def test_tiny_training_run_checkpoints_and_resumes(tracking_env, tmp_path):
     assert out["frames"] == 384  # continued from 256, not from 0
 
 
+def test_a_resumed_run_takes_the_new_learning_rate(tracking_env, tmp_path):
+    def run(lr: float, frames: int) -> dict:
+        actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+        config = PPOConfig(total_frames=frames, frames_per_batch=64, minibatch=32, epochs=1, lr=lr)
+        train_ppo(tracking_env, actor, critic, config, tmp_path, progress=False)
+        return torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+
+    assert run(1e-3, 64)["optimizer"]["param_groups"][0]["lr"] == 1e-3
+    resumed = run(1e-5, 128)
+    assert resumed["frames"] == 128 and resumed["optimizer"]["param_groups"][0]["lr"] == 1e-5
+
+
+def test_a_failing_run_keeps_its_last_good_checkpoint(tracking_env, tmp_path):
+    actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    train_ppo(tracking_env, actor, critic, PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1),
+              tmp_path, progress=False)
+    good = (tmp_path / "checkpoint.pt").read_bytes()
+
+    def broken_eval():
+        raise RuntimeError("evaluation failed")
+
+    with pytest.raises(RuntimeError, match="evaluation failed"):
+        train_ppo(tracking_env, actor, critic, PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32,
+                                                         epochs=1), tmp_path, progress=False, evaluate=broken_eval)
+    assert (tmp_path / "checkpoint.pt").read_bytes() == good
+
+
+def test_a_batch_that_the_envs_do_not_divide_is_refused(tracking_env, tmp_path):
+    actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    with pytest.raises(ValueError, match="multiple of the env count"):
+        train_ppo(tracking_env, actor, critic, PPOConfig(frames_per_batch=66, minibatch=32), tmp_path)
+
+
+def test_a_checkpoint_of_other_networks_is_refused(tracking_env, tmp_path):
+    actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    config = PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1)
+    train_ppo(tracking_env, actor, critic, config, tmp_path, progress=False)
+    wider = make_tracking_expert(tracking_env, (32,)), make_tracking_critic(tracking_env, (32,))
+    with pytest.raises(ValueError, match="does not fit these networks"):
+        train_ppo(tracking_env, *wider, config, tmp_path, progress=False)
+
+
 def test_config_is_checked():
     with pytest.raises(ValueError, match="minibatch"):
         PPOConfig(frames_per_batch=64, minibatch=128)

@@ -18,12 +18,21 @@ def test_every_closed_window_is_counted_once():
     assert 0.0 <= result["success_rate"] <= 1.0 and result["task_error"] > 0
 
 
+def test_restarted_episodes_are_not_counted():
+    env = make_env("direction", 2, seed=0, eval=True, max_episode_steps=100)
+    result = evaluate_task(_zero_policy, env, steps=300)  # three episodes' time, the first one counts
+    assert result["windows"] == 2
+
+
 def test_episode_windows_close_at_the_end():
     env = make_env("long_jump", 3, seed=0, eval=True)
     result = evaluate_task(_zero_policy, env)
-    assert result["windows"] >= 3 and result["success_rate"] == 0.0  # a collapsed humanoid jumps nowhere
+    # one window per env: an episode that ends early (leaving the corridor) is not counted again
+    assert result["windows"] == 3 and result["success_rate"] == 0.0  # a collapsed humanoid jumps nowhere
 
 
 def test_a_policy_without_an_action_is_refused():
     with pytest.raises(ValueError, match="action"):
         evaluate_task(lambda td: td, make_env("direction", 1, eval=True), steps=1)
+    with pytest.raises(ValueError, match="must return the TensorDict"):
+        evaluate_task(lambda td: torch.zeros(1, 28), make_env("direction", 1, eval=True), steps=1)

@@ -89,6 +89,8 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
         main(["eval", checkpoint, "--jc", "direction"])
     with pytest.raises(SystemExit, match="not a task checkpoint"):
         main(["eval", str(root / "bfm.pt")])
+    with pytest.raises(SystemExit, match="evaluate it with `tasktokens eval`"):
+        main(["eval-tracking", checkpoint])
     with pytest.raises(SystemExit, match="friction scale must be >= 0"):
         main(["sweep", checkpoint, "--friction", "-1", "--envs", "1"])
 
@@ -126,3 +128,23 @@ def test_cli_train_reports_the_eval_success(trained, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "direction / task_tokens after 64 frames: eval success" in out and "over 4 windows" in out
     assert (tmp_path / "run" / "curves.png").exists()
+
+
+def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
+    root, _ = trained
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes((root / "run" / "checkpoint.pt").read_bytes())
+    with pytest.raises(ValueError, match=r"belongs to another run \(method: 'task_tokens' there, 'ppo' here\)"):
+        train_task("direction", "ppo", run, SMALL, bfm_path=root / "bfm.pt", progress=False)
+    with pytest.raises(ValueError, match="seed: 0 there, 1 here"):
+        train_task("direction", "task_tokens", run, SMALL, bfm_path=root / "bfm.pt", seed=1, progress=False)
+    out = train_task("direction", "ppo", run, SMALL, progress=False, resume=False)  # restart: overwrites
+    assert out["frames"] == 128
+
+
+def test_cli_resume_needs_a_checkpoint(tmp_path):
+    with pytest.raises(SystemExit, match="has no checkpoint.pt to continue from"):
+        main(["train", "--task", "direction", "--resume", "--run-dir", str(tmp_path / "empty")])
+    with pytest.raises(SystemExit, match="contradict"):
+        main(["train", "--task", "direction", "--resume", "--restart", "--run-dir", str(tmp_path)])

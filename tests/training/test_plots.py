@@ -1,0 +1,13 @@
+from tasktokens.training.plots import read_scalar
+
+
+def test_rows_logged_again_after_a_resume_supersede_the_old_ones(tmp_path):
+    scalars = tmp_path / "ppo" / "scalars"
+    scalars.mkdir(parents=True)
+    # rows at 300 and 400 were logged after the last checkpoint (at 200), then the resumed run went on
+    (scalars / "episode_reward.csv").write_text("0,1.0\n200,2.0\n300,3.0\n400,4.0\n300,3.5\n400,4.5\n500,5.0\n")
+    assert read_scalar(tmp_path, "episode_reward") == ([0.0, 200.0, 300.0, 400.0, 500.0], [1.0, 2.0, 3.5, 4.5, 5.0])
+    # a restart logs from frame 0 again: only the new run remains
+    (scalars / "episode_reward.csv").write_text("0,1.0\n200,2.0\n0,9.0\n100,8.0\n")
+    assert read_scalar(tmp_path, "episode_reward") == ([0.0, 100.0], [9.0, 8.0])
+    assert read_scalar(tmp_path, "never_logged") == ([], [])
