@@ -22,14 +22,25 @@ def atomic_save(record: dict, path: str | Path) -> None:
     tmp.replace(path)
 
 
+def _is_stop(error: BaseException | None) -> bool:
+    """A stop (SIGTERM as SystemExit, Ctrl-C), also when library code turned it into another error
+    while handling it (a torchrl context manager raises RuntimeError on its way out)."""
+    while error is not None:
+        if isinstance(error, (SystemExit, KeyboardInterrupt)):
+            return True
+        error = error.__context__
+    return False
+
+
 @contextmanager
 def save_at_exit(save: Callable[[], None]) -> Iterator[None]:
-    """Call `save` when the block ends or is stopped (SIGTERM as SystemExit, Ctrl-C), not when it
-    fails: a run that broke keeps its last periodic checkpoint rather than its broken state."""
+    """Call `save` when the block ends or is stopped, not when it fails: a run that broke keeps its
+    last periodic checkpoint rather than its broken state."""
     try:
         yield
-    except (SystemExit, KeyboardInterrupt):
-        save()
+    except BaseException as e:
+        if _is_stop(e):
+            save()
         raise
     save()
 

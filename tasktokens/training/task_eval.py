@@ -20,16 +20,20 @@ EVAL_ENVS = 64
 
 
 @torch.no_grad()
-def evaluate_task(policy, env: EnvBase, steps: int | None = None) -> dict[str, float]:
+def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | None = None) -> dict[str, float]:
     """Success rate, windows counted, mean episode return and mean task error of `policy` on `env`.
 
     `policy` is a TensorDictModule (an actor: run with its mean) or any callable td -> td that
     writes "action". `env` is a make_env(..., eval=True) env; `steps` defaults to its episode length.
+    `seed` re-seeds the env first: evaluations repeated during training then face the same goals,
+    so their differences are the policy's, and match a fresh env made with that seed.
     """
     base = env.base_env
     steps = steps if steps is not None else base.max_episode_steps
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
+    if seed is not None:
+        env.set_seed(seed)
     successes = windows = 0
     returns, errors = [], []
     td = env.reset()

@@ -112,7 +112,7 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
                            progress=progress,
                            loss=make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon,
                                               critic_coeff=config.ppo.critic_coeff),
-                           evaluate=lambda: evaluate_task(actor, eval_env), loggers=loggers, metadata=metadata)
+                           evaluate=lambda: evaluate_task(actor, eval_env, seed=seed + EVAL_SEED_OFFSET), loggers=loggers, metadata=metadata)
     finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too
         for logger in loggers:
             logger.experiment.finish()

@@ -18,6 +18,18 @@ def test_every_closed_window_is_counted_once():
     assert 0.0 <= result["success_rate"] <= 1.0 and result["task_error"] > 0
 
 
+def test_a_seeded_evaluation_repeats_and_matches_a_fresh_env():
+    def wobble(td):  # a policy whose result depends on the goals it meets
+        goal = td["task", "goal"][:, :1].float()
+        return td.set(keys.ACTION, goal.expand(-1, 28).clamp(-1, 1) * 0.3)
+
+    env = make_env("direction", 2, seed=7, eval=True)
+    first = evaluate_task(wobble, env, seed=7)
+    evaluate_task(wobble, env, steps=30)  # moves the env's generator on
+    assert evaluate_task(wobble, env, seed=7) == first
+    assert evaluate_task(wobble, make_env("direction", 2, seed=7, eval=True)) == first
+
+
 def test_restarted_episodes_are_not_counted():
     env = make_env("direction", 2, seed=0, eval=True, max_episode_steps=100)
     result = evaluate_task(_zero_policy, env, steps=300)  # three episodes' time, the first one counts
