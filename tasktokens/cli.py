@@ -218,22 +218,27 @@ def _train(args: argparse.Namespace) -> None:
     print(f"curves: {run_dir}/curves.png; checkpoint: {run_dir}/checkpoint.pt")
 
 
-def _policy(args: argparse.Namespace):
-    """(actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline."""
+def _load_policy(checkpoint: str | None, jc: str | None, bfm: str | None):
+    """(actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline on task `jc`."""
     from tasktokens.training.task_tokens import TaskTokensConfig, build_actor, env_priors, load_policy
 
-    if args.checkpoint and args.jc:
-        raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
-    if args.jc:
+    if jc:
         from tasktokens.envs import make_env
 
-        env = make_env(args.jc, 1, priors="jc")
-        return build_actor("jc_only", env, TaskTokensConfig(), args.bfm), args.jc, "jc_only", "jc"
-    if not args.checkpoint:
-        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
-    actor, meta = load_policy(args.checkpoint, args.bfm)
+        env = make_env(jc, 1, priors="jc")
+        return build_actor("jc_only", env, TaskTokensConfig(), bfm), jc, "jc_only", "jc"
+    actor, meta = load_policy(checkpoint, bfm)
     priors = meta["tasktokens_config"]["priors"]
     return actor, meta["task"], meta["method"], env_priors(meta["method"], priors)
+
+
+def _policy(args: argparse.Namespace):
+    """The one policy `eval` and `render` take: a CHECKPOINT or --jc TASK."""
+    if args.checkpoint and args.jc:
+        raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
+    if not (args.checkpoint or args.jc):
+        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+    return _load_policy(args.checkpoint, args.jc, args.bfm)
 
 
 def _eval(args: argparse.Namespace) -> None:
@@ -263,12 +268,22 @@ def _sweep(args: argparse.Namespace) -> None:
     from tasktokens.training.sweep import sweep, write_sweep
     from tasktokens.training.task_tokens import make_eval_env
 
-    actor, task, method, priors = _policy(args)
-    rows = sweep(actor, lambda transforms: make_eval_env(task, method, priors, args.envs, args.seed,
-                                                         transforms=transforms), args.friction, args.gravity)
-    for row in rows:
-        print(f"friction x{row['friction']:<5} gravity x{row['gravity']:<5} success {row['success_rate']:.1%}")
-    for path in write_sweep({f"{task}/{method}": rows}, args.out):
+    sources = [(c, None) for c in args.checkpoint] + ([(None, args.jc)] if args.jc else [])
+    if not sources:
+        raise SystemExit("give one or more CHECKPOINTs (of tasktokens train) and/or --jc TASK")
+    results, tasks = {}, set()
+    for checkpoint, jc in sources:
+        actor, task, method, priors = _load_policy(checkpoint, jc, args.bfm)
+        tasks.add(task)
+        if len(tasks) > 1:
+            raise SystemExit(f"a sweep compares policies of one task, got {sorted(tasks)}")
+        label = f"{task}/{method}" if f"{task}/{method}" not in results else f"{task}/{method} ({checkpoint})"
+        results[label] = rows = sweep(actor, lambda transforms: make_eval_env(
+            task, method, priors, args.envs, args.seed, transforms=transforms), args.friction, args.gravity)
+        for row in rows:
+            print(f"{label}: friction x{row['friction']:<5} gravity x{row['gravity']:<5} "
+                  f"success {row['success_rate']:.1%}")
+    for path in write_sweep(results, args.out):
         print(f"wrote {path}")
 
 
@@ -365,11 +380,15 @@ def main(argv: list[str] | None = None) -> None:
     _add_resume_flags(p)
     p.set_defaults(func=_train)
     for name, help_text in (("eval", "success rate of a trained policy on the 300-step eval env"),
-                            ("sweep", "a policy's success over friction x gravity scales (OOD)"),
+                            ("sweep", "policies' success over friction x gravity scales (OOD), one plot"),
                             ("render", "a headless MP4 of a policy on its task, goal drawn")):
         p = sub.add_parser(name, help=help_text)
-        p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
-        p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
+        if name == "sweep":
+            p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints: one line each")
+            p.add_argument("--jc", default=None, metavar="TASK", help="also: the J.C.-only baseline on TASK")
+        else:
+            p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
+            p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
         p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the one trained with / shipped)")
         p.add_argument("--seed", type=int, default=0)
         if name == "render":

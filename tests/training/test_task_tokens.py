@@ -78,15 +78,18 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     checkpoint = str(root / "run" / "checkpoint.pt")
     main(["eval", checkpoint, "--envs", "2", "--out", str(tmp_path / "eval.json")])
     assert json.loads((tmp_path / "eval.json").read_text())["windows"] == 4  # 300 steps: two windows per env
-    main(["sweep", "--jc", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2", "--friction", "0.4,1.0",
-          "--gravity", "1.5", "--out", str(tmp_path / "sweep")])
-    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["direction/jc_only"]
-    assert [(r["friction"], r["gravity"]) for r in rows] == [(0.4, 1.5), (1.0, 1.5)]
+    main(["sweep", checkpoint, "--jc", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2",
+          "--friction", "0.4,1.0", "--gravity", "1.5", "--out", str(tmp_path / "sweep")])
+    results = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
+    assert list(results) == ["direction/task_tokens", "direction/jc_only"]  # one line each in the plot
+    assert [(r["friction"], r["gravity"]) for r in results["direction/jc_only"]] == [(0.4, 1.5), (1.0, 1.5)]
     assert (tmp_path / "sweep" / "sweep.png").exists() and (tmp_path / "sweep" / "sweep.csv").exists()
     main(["plot", f"tt={root / 'run'}", "--out", str(tmp_path / "curves.png")])
     assert (tmp_path / "curves.png").exists()
     with pytest.raises(SystemExit, match="not both"):
         main(["eval", checkpoint, "--jc", "direction"])
+    with pytest.raises(SystemExit, match="CHECKPOINTs"):
+        main(["sweep"])
     with pytest.raises(SystemExit, match="not a task checkpoint"):
         main(["eval", str(root / "bfm.pt")])
     with pytest.raises(SystemExit, match="evaluate it with `tasktokens eval`"):
