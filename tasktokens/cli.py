@@ -313,11 +313,16 @@ def _plot(args: argparse.Namespace) -> None:
 
     from tasktokens.training.plots import plot_runs
 
-    runs = {}
-    for item in args.runs:
+    import json
+
+    def labelled(item: str) -> tuple[str, str]:
         label, _, path = item.rpartition("=")
-        runs[label or Path(path).name] = path
-    print(f"wrote {plot_runs(runs, args.out, args.title)}")
+        return label or Path(path).name, path
+
+    runs = dict(labelled(item) for item in args.runs)
+    baselines = {label: json.loads(Path(path).read_text())["success_rate"]
+                 for label, path in map(labelled, args.baseline)}
+    print(f"wrote {plot_runs(runs, args.out, args.title, baselines)}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -407,6 +412,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR")
     p.add_argument("--out", default="runs/curves.png")
     p.add_argument("--title", default="")
+    p.add_argument("--baseline", action="append", default=[], metavar="LABEL=EVAL_JSON",
+                   help="a `tasktokens eval --out` result drawn as a dashed success line (repeatable)")
     p.set_defaults(func=_plot)
     p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM (or stage-1 expert) checkpoint")
     p.add_argument("checkpoint")

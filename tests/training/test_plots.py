@@ -11,3 +11,14 @@ def test_rows_logged_again_after_a_resume_supersede_the_old_ones(tmp_path):
     (scalars / "episode_reward.csv").write_text("0,1.0\n200,2.0\n0,9.0\n100,8.0\n")
     assert read_scalar(tmp_path, "episode_reward") == ([0.0, 100.0], [9.0, 8.0])
     assert read_scalar(tmp_path, "never_logged") == ([], [])
+
+
+def test_moving_average_over_a_trailing_window():
+    import pytest
+
+    from tasktokens.training.plots import moving_average
+
+    assert moving_average([1.0, 3.0, 5.0, 7.0], 2) == [1.0, 2.0, 4.0, 6.0]
+    assert moving_average([2.0, 4.0], 10) == [2.0, 3.0]
+    with pytest.raises(ValueError, match="window"):
+        moving_average([1.0], 0)

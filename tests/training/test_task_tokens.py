@@ -84,7 +84,8 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     assert list(results) == ["direction/task_tokens", "direction/jc_only"]  # one line each in the plot
     assert [(r["friction"], r["gravity"]) for r in results["direction/jc_only"]] == [(0.4, 1.5), (1.0, 1.5)]
     assert (tmp_path / "sweep" / "sweep.png").exists() and (tmp_path / "sweep" / "sweep.csv").exists()
-    main(["plot", f"tt={root / 'run'}", "--out", str(tmp_path / "curves.png")])
+    main(["plot", f"tt={root / 'run'}", "--baseline", f"J.C. only={tmp_path / 'eval.json'}",
+          "--out", str(tmp_path / "curves.png")])
     assert (tmp_path / "curves.png").exists()
     with pytest.raises(SystemExit, match="not both"):
         main(["eval", checkpoint, "--jc", "direction"])
