@@ -158,6 +158,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     frames = 0
     if resume and checkpoint.exists():
         frames = _resume(checkpoint, actor, critic, optimizer)
+        env.set_seed(config.seed + frames)  # a resumed run draws new goals and starts, not the first ones again
     torch.manual_seed(config.seed + frames)
     gae = make_gae(critic, config.gamma, config.lmbda)
     buffer = minibatch_buffer(config)

@@ -31,6 +31,7 @@ def test_tiny_training_run_checkpoints_and_resumes(tracking_env, tmp_path):
     longer = PPOConfig(total_frames=384, frames_per_batch=64, minibatch=32, epochs=2)
     out = train_ppo(tracking_env, actor2, critic2, longer, tmp_path, resume=True, progress=False)
     assert out["frames"] == 384  # continued from 256, not from 0
+    assert tracking_env.base_env.rng.initial_seed() == 256  # re-seeded: not the first episodes again
 
 
 def test_a_resumed_run_takes_the_new_learning_rate(tracking_env, tmp_path):
