@@ -309,11 +309,10 @@ def _render(args: argparse.Namespace) -> None:
 
 
 def _plot(args: argparse.Namespace) -> None:
+    import json
     from pathlib import Path
 
     from tasktokens.training.plots import plot_runs
-
-    import json
 
     def labelled(item: str) -> tuple[str, str]:
         label, _, path = item.rpartition("=")

@@ -94,25 +94,25 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     run_dir = Path(run_dir)
+    metadata = {"task": task, "method": method, "seed": seed, "bfm": str(bfm_path) if bfm_path else None,
+                "tasktokens_config": {k: v for k, v in asdict(config).items() if k != "ppo"}}
+    if resume:  # before anything is built: a refusal costs no BFM load and leaves no W&B run behind
+        check_resumable(run_dir / "checkpoint.pt", metadata)
     env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
     actor = build_actor(method, env, config, bfm_path)
     critic = make_critic(env, config.critic_hidden)
     eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
+    loss = make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon, critic_coeff=config.ppo.critic_coeff)
     loggers = ()
     if wandb:
         from tasktokens.training.loggers import make_wandb_logger
 
         loggers = (make_wandb_logger(run_dir, f"{task}_{method}_s{seed}"),)
-    metadata = {"task": task, "method": method, "seed": seed, "bfm": str(bfm_path) if bfm_path else None,
-                "tasktokens_config": {k: v for k, v in asdict(config).items() if k != "ppo"}}
-    if resume:
-        check_resumable(run_dir / "checkpoint.pt", metadata)
     try:
         result = train_ppo(env, actor, critic, replace(config.ppo, seed=seed), run_dir, resume=resume,
-                           progress=progress,
-                           loss=make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon,
-                                              critic_coeff=config.ppo.critic_coeff),
-                           evaluate=lambda: evaluate_task(actor, eval_env, seed=seed + EVAL_SEED_OFFSET), loggers=loggers, metadata=metadata)
+                           progress=progress, loss=loss,
+                           evaluate=lambda: evaluate_task(actor, eval_env, seed=seed + EVAL_SEED_OFFSET),
+                           loggers=loggers, metadata=metadata)
     finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too
         for logger in loggers:
             logger.experiment.finish()
