@@ -39,11 +39,21 @@ class TokenEncoder(nn.Module):
 
 
 class TokenSequence(nn.Module):
-    """Concatenates token groups [(tokens (N, k, d), visible (N, k)), ...] into (N, T, d), (N, T)."""
+    """Concatenates token groups [(tokens (N, k, d), visible (N, k)), ...] into (N, T, d), (N, T).
+
+    Tokens that no row of the batch can see are left out: a hidden token is never attended to, so
+    it changes no visible token's output, and the transformer's cost grows with the sequence. With
+    fixed priors most of the sequence is hidden everywhere (Direction's J.C.: 2 of 11 targets, no
+    text), and the BFM then runs on 4 tokens instead of 14. The first group's first token (the
+    state token) must be visible in every row, so that it stays first.
+    """
 
     def forward(self, groups: Sequence[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, torch.Tensor]:
         tokens = torch.cat([t for t, _ in groups], dim=1)
         visible = torch.cat([m.reshape(m.shape[0], -1).bool() for _, m in groups], dim=1)
         if tokens.shape[:2] != visible.shape:
             raise ValueError(f"token groups {tokens.shape[:2]} and their masks {visible.shape} disagree")
+        seen = visible.any(0)
+        if not seen.all():
+            tokens, visible = tokens[:, seen], visible[:, seen]
         return tokens, visible

@@ -38,6 +38,30 @@ def test_masked_tokens_do_not_change_the_output_and_visible_ones_do():
     assert not torch.allclose(model(**shown), base)
 
 
+def test_a_token_hidden_in_some_rows_changes_only_the_rows_that_see_it():
+    model = _model()
+    x = _inputs()
+    x["target_mask"] = x["target_mask"].clone()
+    x["target_mask"][0, 1] = True  # token 1: visible in row 0 only, so the sequence keeps it
+    base = model(**x)
+    moved = dict(x, targets=x["targets"].clone())
+    moved["targets"][:, 1] += 10.0
+    out = model(**moved)
+    torch.testing.assert_close(out[1:], base[1:])
+    assert not torch.allclose(out[0], base[0])
+
+
+def test_tokens_hidden_in_every_row_are_left_out_without_changing_the_output():
+    model = _model()
+    x = _inputs()
+    tokens, visible = model.tokens(**x)
+    assert tokens.shape[1] == visible.shape[1] == 1 + 6  # state + the 6 visible targets; no text
+    seeing = dict(x, target_mask=x["target_mask"].clone(), text_mask=x["text_mask"].clone())
+    seeing["target_mask"][0], seeing["text_mask"][0] = True, True  # row 0 sees every token
+    assert model.tokens(**seeing)[0].shape[1] == 1 + NUM_TARGETS + 1
+    torch.testing.assert_close(model(**seeing)[1:], model(**x)[1:])
+
+
 @pytest.mark.parametrize("training", [False, True])
 def test_the_state_query_shortcut_matches_the_full_transformer(training):
     model = _model().train(training)
