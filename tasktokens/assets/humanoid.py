@@ -107,7 +107,17 @@ BODIES: tuple[Body, ...] = (
     *_side("left", 1.0),
 )
 
-BODY_NAMES: tuple[str, ...] = tuple(b.name for b in BODIES)
+_CHILDREN: dict[str, list[Body]] = {b.parent: [c for c in BODIES if c.parent == b.parent] for b in BODIES[1:]}
+
+
+def _tree_order(body: Body) -> list[str]:
+    """Body names depth-first, which is the order MuJoCo numbers the bodies in."""
+    return [body.name] + [n for child in _CHILDREN.get(body.name, []) for n in _tree_order(child)]
+
+
+# MuJoCo's body order, the order of every (N, bodies, ...) array (it differs from BODIES': the arms
+# hang from the torso, so they come before the legs)
+BODY_NAMES: tuple[str, ...] = tuple(_tree_order(BODIES[0]))
 FOOT_BODIES: tuple[str, ...] = ("right_foot", "left_foot")
 FOOT_GEOMS: tuple[str, ...] = FOOT_BODIES  # each body's geom carries the body's name
 FLOOR_GEOM = "floor"
@@ -118,7 +128,7 @@ def _fmt(v: tuple[float, ...]) -> str:
     return " ".join(f"{x:.6g}" for x in v)
 
 
-def _body_xml(body: Body, children: dict[str, list[Body]], indent: int, armature_factor: float) -> str:
+def _body_xml(body: Body, indent: int, armature_factor: float) -> str:
     pad = "  " * indent
     lines = [f'{pad}<body name="{body.name}" pos="{_fmt(body.pos)}">']
     if body.parent is None:
@@ -130,15 +140,10 @@ def _body_xml(body: Body, children: dict[str, list[Body]], indent: int, armature
             f'armature="{armature:.5g}"/>'
         )
     lines.append(f'{pad}  <geom name="{body.name}" {body.geom} mass="{body.mass:g}"/>')
-    for child in children.get(body.name, []):
-        lines.append(_body_xml(child, children, indent + 1, armature_factor))
+    for child in _CHILDREN.get(body.name, []):
+        lines.append(_body_xml(child, indent + 1, armature_factor))
     lines.append(f"{pad}</body>")
     return "\n".join(lines)
-
-
-def _tree_order(body: Body, children: dict[str, list[Body]]) -> list[str]:
-    """Body names depth-first, which is the order MuJoCo numbers the bodies in."""
-    return [body.name] + [n for child in children.get(body.name, []) for n in _tree_order(child, children)]
 
 
 def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
@@ -147,22 +152,19 @@ def humanoid_xml(armature_factor: float = ARMATURE_FACTOR) -> str:
     Sensors give every body's world linear then angular velocity at its frame origin, so that
     batched stepping returns them without a Python loop.
     """
-    children: dict[str, list[Body]] = {}
-    for b in BODIES[1:]:
-        children.setdefault(b.parent, []).append(b)
     by_name = {b.name: b for b in BODIES}
     actuators = "\n".join(  # in MuJoCo's joint order, so action i drives hinge qpos[7 + i]
         f'    <position name="{j.name}" joint="{j.name}" kp="{j.kp:g}" kv="{j.kp / 10:g}" '
         f'forcerange="{-j.kp / 2:g} {j.kp / 2:g}" ctrllimited="false"/>'
-        for name in _tree_order(BODIES[0], children)
+        for name in BODY_NAMES
         for j in by_name[name].joints
     )
     sensors = "\n".join(
         f'    <{kind} name="{name}_{kind}" objtype="xbody" objname="{name}"/>'
         for kind in ("framelinvel", "frameangvel")
-        for name in _tree_order(BODIES[0], children)
+        for name in BODY_NAMES
     )
-    root = _body_xml(BODIES[0], children, 2, armature_factor).replace(
+    root = _body_xml(BODIES[0], 2, armature_factor).replace(
         '<body name="pelvis" pos="0 0 0">', f'<body name="pelvis" pos="0 0 {STAND_HEIGHT:g}">', 1
     )
     return f"""<mujoco model="tasktokens_humanoid">

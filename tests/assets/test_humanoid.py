@@ -23,6 +23,7 @@ def model():
 
 def test_deepmimic_skeleton_sizes(model):
     assert model.nbody - 1 == len(BODY_NAMES) == 15
+    assert [model.body(i).name for i in range(1, model.nbody)] == list(BODY_NAMES)  # the arrays' order
     assert model.nu == 28 and model.nq == 35 and model.nv == 34
     assert sum(model.body_mass) == pytest.approx(45.0)
     assert model.opt.timestep == pytest.approx(1 / 120)
