@@ -186,7 +186,7 @@ class MotionLibrary:
         self._qvel = torch.from_numpy(qvel)
         self._body = {k: getattr(bodies, k).clone() for k in ("pos", "quat", "lin_vel", "ang_vel")}
         self._lowest = torch.from_numpy(lowest_foot_point(sim))
-        self._np = {"qpos": qpos, **{k: v.numpy() for k, v in self._body.items()}}
+        self._np = {"qpos": qpos, "qvel": qvel, **{k: v.numpy() for k, v in self._body.items()}}
         self._np_start, self._np_frames = self.start.numpy(), self.num_frames.numpy()
         self._np_lengths = self.lengths.numpy()
 
@@ -242,8 +242,8 @@ class MotionLibrary:
 
     def body_frames(self, clip: np.ndarray, times: np.ndarray) -> dict[str, np.ndarray]:
         """The reference bodies at the queries, as numpy arrays for per-step use: "pos", "rot"
-        (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...) and the hinge angles "hinges"
-        (n, nq - 7). Rotations blend by normalised lerp, which differs from `state`'s slerp by
+        (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...), the hinge angles "hinges"
+        (n, nq - 7) and their velocities "hinge_vel" (n, nv - 6). Rotations blend by normalised lerp, which differs from `state`'s slerp by
         less than 0.01 rad even where a body turns 0.5 rad between two 30 Hz frames (spinkick)."""
         a, w = self._frame_index(clip, times)
         out = {}
@@ -256,6 +256,8 @@ class MotionLibrary:
         out["rot"] = quat_to_matrix_np(q / np.linalg.norm(q, axis=-1, keepdims=True))
         hinges = self._np["qpos"][:, 7:]
         out["hinges"] = hinges[a] + w * (hinges[a + 1] - hinges[a])
+        hinge_vel = self._np["qvel"][:, 6:]
+        out["hinge_vel"] = hinge_vel[a] + w * (hinge_vel[a + 1] - hinge_vel[a])
         return out
 
     def state(self, clip: torch.Tensor, times: torch.Tensor) -> MotionState:

@@ -1,10 +1,11 @@
-"""The full-body tracking expert of BFM pretraining (stage 1): an MLP residual on the reference pose.
+"""The full-body tracking expert of BFM pretraining (stage 1): an MLP residual on reference tracking.
 
-The expert sees the state, the full-body future reference (("task", "goal")) and the action whose PD
-targets are the next reference pose (("task", "ref_action")); its mean is that action plus an MLP
-correction, and its exploration noise a learned state-independent log-std, starting at the BFM's
-fixed -2.9 (with -1.6, episodes grew from 7 to 12 steps in 1M frames; with -2.9, from 8 to 15 in
-61k frames: the noise of a hinge triplet's action scale, ~pi, made every episode fall).
+The expert sees the state, the full-body future reference (("task", "goal")) and the action that
+PD-tracks the next reference frame with velocity feed-forward (("task", "ref_action")); its mean is
+that action plus an MLP correction, and its exploration noise a learned state-independent log-std,
+starting at the BFM's fixed -2.9 (with -1.6, episodes grew from 7 to 12 steps in 1M frames; with
+-2.9, from 8 to 15 in 61k frames: the noise of a hinge triplet's action scale, ~pi, made every
+episode fall).
 """
 
 from __future__ import annotations

@@ -131,5 +131,6 @@ def test_numpy_body_frames_match_the_torch_state(motion):
     np.testing.assert_allclose(fast["lin_vel"], ref.body_lin_vel.numpy(), atol=1e-12)
     np.testing.assert_allclose(fast["rot"], quat_to_matrix(ref.body_quat).numpy(), atol=1e-2)  # nlerp vs slerp
     np.testing.assert_allclose(fast["hinges"], ref.qpos[:, 7:].numpy(), atol=1e-12)
+    np.testing.assert_allclose(fast["hinge_vel"], ref.qvel[:, 6:].numpy(), atol=1e-12)
     with pytest.raises(ValueError, match="within"):
         motion.body_frames(np.array([0]), np.array([-1.0]))

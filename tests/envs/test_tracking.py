@@ -4,7 +4,7 @@ import torch
 from tasktokens import keys
 from tasktokens.envs import HumanoidEnv, make_env
 from tasktokens.envs.tasks import TrackingTask
-from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS
+from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION
 
 
 def _env(motion, n=3):
@@ -72,3 +72,24 @@ def test_episode_ends_with_the_clip(motion):
     assert task.clip_over.all()
     task.drifted[:] = [False, True]
     assert task.truncated(ctx).tolist() == [True, False]  # a drift is a termination, not a time-out
+
+
+def _steps_on_run_clip(motion, velocity_feedforward: bool) -> int:
+    """Steps the reference action alone keeps the run clip (from its start) within DRIFT."""
+    task = TrackingTask(motion, velocity_feedforward=velocity_feedforward)
+    env = make_env(task, 1, seed=0, motion=motion)
+    task.schedule = (np.array([motion.clip_index("run")]), np.zeros(1))
+    td = env.reset()
+    for steps in range(30):
+        td["action"] = td[REF_ACTION]
+        td = env.step(td)["next"]
+        if td["done"].any():
+            return steps
+    return 30
+
+
+def test_velocity_feedforward_keeps_a_fast_clip_on_track(motion):
+    # PD targets of the reference pose alone lag kv/kp = 0.1 s: a body drifts past DRIFT after 2
+    # steps of the run clip; with the feed-forward after 11
+    assert _steps_on_run_clip(motion, velocity_feedforward=False) <= 3
+    assert _steps_on_run_clip(motion, velocity_feedforward=True) >= 8

@@ -22,7 +22,7 @@ from tasktokens.envs.motion import MotionLibrary
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 
-REF_ACTION = (keys.TASK, "ref_action")  # the action whose PD targets are the next reference pose
+REF_ACTION = (keys.TASK, "ref_action")  # the PD-tracking action of the next reference frame (reference_action)
 
 FUTURE_STEPS = (1, 3, 10)
 REFERENCE_OFFSETS = (0, *FUTURE_STEPS)  # steps ahead at which each step reads the reference
@@ -44,17 +44,21 @@ class TrackingTask(Task):
     Args:
         motion: the library (default: the shipped core set).
         drift: a body farther than this from its reference ends the episode (m).
+        velocity_feedforward: the reference action leads the pose by (kv/kp) qdot_ref (see
+            reference_action); False gives the plain pose target, for comparison.
     Set `schedule = (clips, start_times)`, one per env, to start every episode of env i on
     clip clips[i] at start_times[i] (evaluation) instead of drawing them.
     """
 
     name = "tracking"
 
-    def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT) -> None:
+    def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT,
+                 velocity_feedforward: bool = True) -> None:
         if not drift > 0:
             raise ValueError(f"drift must be > 0 m, got {drift}")
         self.motion = motion
         self.drift = drift
+        self.velocity_feedforward = velocity_feedforward
         self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # fixed (clip, start time) per env
 
     def bind(self, env) -> None:
@@ -76,6 +80,8 @@ class TrackingTask(Task):
         self.clip_over = np.zeros(n, dtype=bool)
         self._lengths = self.motion.lengths.numpy()
         self._offset, self._scale = env.action_offset_scale()
+        bias = env.model.actuator_biasprm  # position actuators: force = kp ctrl - kp q - kv qdot
+        self._velocity_lead = bias[:, 2] / bias[:, 1] if self.velocity_feedforward else np.zeros(env.model.nu)
         self.label = np.zeros(n, dtype=np.int64)  # which of its clip's descriptions each env shows
         self._actuated = env.actuated_qpos()
 
@@ -180,10 +186,15 @@ class TrackingTask(Task):
         return ended & survived, ended
 
     def reference_action(self) -> np.ndarray:
-        """(N, nu): the action whose PD targets are the reference hinge angles one step ahead, so a
-        policy can act as a residual on it (outside [-1, 1] where the pose needs it)."""
-        hinges = self._reference(1)["hinges"]
-        return (hinges[:, self._actuated - 7] - self._offset) / self._scale
+        """(N, nu): the action that makes each PD actuator track the reference one step ahead with
+        velocity feed-forward, so a policy can act as a residual on it (outside [-1, 1] where the
+        pose needs it). The target q_ref + (kv/kp) qdot_ref turns the actuator's force into
+        kp (q_ref - q) + kv (qdot_ref - qdot); a target of q_ref alone lags by kv/kp = 0.1 s, which
+        with the root held on the reference puts the run clip's feet 44 cm off (13 cm with the lead)."""
+        ref = self._reference(1)
+        dofs = self._actuated - 7
+        target = ref["hinges"][:, dofs] + self._velocity_lead * ref["hinge_vel"][:, dofs]
+        return (target - self._offset) / self._scale
 
     def observe(self, ctx: StepContext) -> dict:
         b = ctx.bodies
