@@ -106,13 +106,13 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
     _stop_on_sigterm()
-    from tasktokens.envs import make_env
+    from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
     from tasktokens.training.ppo import PPOConfig, train_ppo
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    env = make_env("tracking", args.envs, seed=args.seed)
+    env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips))
     hidden = tuple(args.hidden)
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
@@ -344,9 +344,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--minibatch", type=int, default=512)
     p.add_argument("--hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--clips", nargs="+", default=None, help="train on these clips (and their mirrors) only")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--threads", type=int, default=0, help="torch and physics threads (0: torch's default)")
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_expert)

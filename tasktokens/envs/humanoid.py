@@ -61,7 +61,8 @@ class HumanoidEnv(EnvBase):
         max_episode_steps: episodes are truncated after this many control steps (None: never).
         priors: the prior tokens' raw inputs to emit under ("prior", ...): "none", "jc" (the
             task's hand-made joint targets), "text" (its text prompt) or "jc+text"; see priors.py.
-        nthread: physics threads (default: one per core, at most num_envs).
+        nthread: physics threads (default: torch's thread count, at most num_envs, so that
+            torch.set_num_threads caps the whole process).
         seed: seed of the env's generator (resets, tasks and perturbation transforms draw from it).
         device: where the output tensors live; physics always runs on the CPU.
     """

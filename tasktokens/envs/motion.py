@@ -156,7 +156,7 @@ class MotionLibrary:
         wanted = list(meta["clips"]) if clips is None else list(clips)
         unknown = [c for c in wanted if c not in meta["clips"]]
         if unknown:
-            raise KeyError(f"unknown clips {unknown}; available: {sorted(meta['clips'])}")
+            raise ValueError(f"unknown clips {unknown}; available: {sorted(meta['clips'])}")
         loaded = []
         for name in wanted:
             qpos = arrays[name].astype(np.float64)

@@ -8,7 +8,6 @@ state one substep earlier; in a persistent batch that costs nothing extra.
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import dataclass
 
@@ -68,7 +67,7 @@ class BatchedSim:
         self.model = model
         self.num_sims = num_sims
         self.num_bodies = _tracked_bodies(model)
-        nthread = nthread if nthread is not None else min(os.cpu_count() or 1, num_sims)
+        nthread = nthread if nthread is not None else min(torch.get_num_threads(), num_sims)
         self.batch = mujoco.batch.Batch(model, nsim=num_sims, nthread=nthread, persistent=persistent)
         self.qpos = self.batch.bind("qpos")
         self.qvel = self.batch.bind("qvel")

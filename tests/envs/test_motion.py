@@ -115,7 +115,7 @@ def test_sampling_and_bad_queries(motion):
         motion.state(torch.tensor([0]), torch.tensor([motion.lengths[0] + 1.0]))
     with pytest.raises(ValueError, match="finite"):
         motion.sample(4, g, weights=torch.full((motion.num_clips,), float("nan")))
-    with pytest.raises(KeyError, match="unknown clips"):
+    with pytest.raises(ValueError, match="unknown clips"):
         MotionLibrary(["moonwalk"])
     with pytest.raises(ValueError, match="loop_duration"):
         MotionLibrary(["walk"], loop_duration=0)

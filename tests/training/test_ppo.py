@@ -134,3 +134,13 @@ def test_task_token_checkpoints_are_slim_and_tied_to_their_bfm(motion, tmp_path)
     actor3, critic3, loss3 = parts(1)  # another BFM: refused
     with pytest.raises(ValueError, match="trained against BFM"):
         train_ppo(env, actor3, critic3, longer, tmp_path, progress=False, loss=loss3)
+
+
+def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys):
+    from tasktokens.cli import main
+
+    main(["pretrain-expert", "--run-dir", str(tmp_path), "--clips", "walk", "--frames", "64", "--envs", "4",
+          "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"])
+    assert "'frames': 64" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="unknown clips.*moonwalk.*available.*walk"):
+        main(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"])
