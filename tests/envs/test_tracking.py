@@ -93,3 +93,13 @@ def test_velocity_feedforward_keeps_a_fast_clip_on_track(motion):
     # steps of the run clip; with the feed-forward after 11
     assert _steps_on_run_clip(motion, velocity_feedforward=False) <= 3
     assert _steps_on_run_clip(motion, velocity_feedforward=True) >= 8
+
+
+def test_clips_are_drawn_by_failure_whatever_their_length(motion):
+    env = _env(motion, n=2)
+    task = env.task
+    kick, walk = motion.clip_index("kick"), motion.clip_index("walk")  # 1.5 s and 10 s
+    weights = task.clip_weights()
+    assert weights[kick] == weights[walk]
+    task.failure[kick] = 1.0
+    assert task.clip_weights()[kick] > task.clip_weights()[walk]

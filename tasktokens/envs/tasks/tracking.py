@@ -1,9 +1,11 @@
 """Tracking: follow a reference clip of the MotionLibrary (stage 1 of BFM pretraining, SPEC section 2).
 
-Episodes start on a reference frame (reference-state initialisation), clips drawn by their length
-times their recent failure rate (plus a floor), so that hard clips come up more often. The goal is
-the full-body reference at FUTURE_STEPS steps ahead: per body, its target position relative to its
-current one and its target rotation relative to its current one (tan-norm), in the heading frame.
+Episodes start on a reference frame (reference-state initialisation), clips drawn by their recent
+failure rate (plus a floor), so that hard clips come up more often, whatever their length: the
+evaluation counts clips, and weighting by length as well left the 1.5-2 s kick and punch clips 1-2%
+of the episodes each. The goal is the full-body reference at FUTURE_STEPS steps ahead: per body,
+its target position relative to its current one and its target rotation relative to its current one
+(tan-norm), in the heading frame.
 
 Reward, DeepMimic-style: 0.5 exp(-100 mean |dp|^2) + 0.3 exp(-2 mean angle^2) + 0.1 exp(-0.5 mean
 |dv|^2) + 0.1 exp(-0.1 mean |dw|^2) + 0.2 exp(-100 dz_root^2), over the 15 bodies. An episode
@@ -92,7 +94,7 @@ class TrackingTask(Task):
 
     # ------------------------------------------------------------ episodes
     def clip_weights(self) -> np.ndarray:
-        return self._lengths * (self.failure + FAILURE_FLOOR)
+        return self.failure + FAILURE_FLOOR
 
     def initial_states(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(env_ids)
