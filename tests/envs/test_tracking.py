@@ -95,16 +95,11 @@ def test_velocity_feedforward_keeps_a_fast_clip_on_track(motion):
     assert _steps_on_run_clip(motion, velocity_feedforward=True) >= 8
 
 
-def test_clips_get_frames_by_failure_whatever_their_length(motion):
+def test_clips_are_drawn_by_failure_whatever_their_length(motion):
     env = _env(motion, n=2)
     task = env.task
     kick, walk = motion.clip_index("kick"), motion.clip_index("walk")  # 1.5 s and 10 s
-    assert task.clip_weights()[kick] == task.clip_weights()[walk]
-    task.clip[:] = kick
-    env.episode_step[:] = 5
-    for _ in range(300):
-        task.update(env._context(None), np.ones(2, dtype=bool))
-    assert abs(task.episode_steps[kick] - 5) < 0.1  # the recent mean length of kick's episodes
-    task.failure[:] = 0.5
-    # kick's episodes last 5 steps, the walk's 30: six kick episodes for one of the walk, equal frames
-    np.testing.assert_allclose(task.clip_weights()[kick] / task.clip_weights()[walk], 30 / task.episode_steps[kick])
+    weights = task.clip_weights()
+    assert weights[kick] == weights[walk]
+    task.failure[kick] = 1.0
+    assert task.clip_weights()[kick] > task.clip_weights()[walk]

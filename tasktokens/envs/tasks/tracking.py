@@ -1,10 +1,9 @@
 """Tracking: follow a reference clip of the MotionLibrary (stage 1 of BFM pretraining, SPEC section 2).
 
-Episodes start on a reference frame (reference-state initialisation) of a clip drawn so that every
-clip gets training frames in proportion to its recent failure rate (plus a floor): by failure over
-its recent mean episode length. Drawing by failure alone gave the clips that fail within 20 steps
-most of the episodes but 30% of the frames (episodes on the walks last ~10x longer); drawing by
-clip length x failure also starved the 1.5-2 s kick and punch clips. The goal is the full-body reference at FUTURE_STEPS steps ahead: per body,
+Episodes start on a reference frame (reference-state initialisation), clips drawn by their recent
+failure rate (plus a floor), so that hard clips come up more often, whatever their length: the
+evaluation counts clips, and weighting by length as well left the 1.5-2 s kick and punch clips 1-2%
+of the episodes each. The goal is the full-body reference at FUTURE_STEPS steps ahead: per body,
 its target position relative to its current one and its target rotation relative to its current one
 (tan-norm), in the heading frame.
 
@@ -32,7 +31,7 @@ REFERENCE_OFFSETS = (0, *FUTURE_STEPS)  # steps ahead at which each step reads t
 DRIFT = 0.25
 WEIGHTS = {"pos": (0.5, 100.0), "rot": (0.3, 2.0), "lin_vel": (0.1, 0.5), "ang_vel": (0.1, 0.1), "height": (0.2, 100.0)}
 FAILURE_FLOOR = 0.05  # every clip keeps some probability
-FAILURE_DECAY = 0.99  # per finished episode of that clip (failure rate and episode length)
+FAILURE_DECAY = 0.99  # per finished episode of that clip
 
 
 def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -75,7 +74,6 @@ class TrackingTask(Task):
         self.start_time = np.zeros(n)
         self.lift = np.zeros(n)  # reference-state poses raised clear of the floor; the reference too
         self.failure = np.full(self.motion.num_clips, 0.5)
-        self.episode_steps = np.full(self.motion.num_clips, 30.0)  # recent mean episode length per clip
         self.error = np.zeros(n)
         self.max_error = np.zeros(n)
         self._frames_key: tuple | None = None
@@ -96,7 +94,7 @@ class TrackingTask(Task):
 
     # ------------------------------------------------------------ episodes
     def clip_weights(self) -> np.ndarray:
-        return (self.failure + FAILURE_FLOOR) / self.episode_steps
+        return self.failure + FAILURE_FLOOR
 
     def initial_states(self, env_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(env_ids)
@@ -187,8 +185,6 @@ class TrackingTask(Task):
         survived = survived & ~self.drifted & ~self.env.fallen()[:, 0]
         clips = self.clip[ended]
         np.add.at(self.failure, clips, (1 - FAILURE_DECAY) * (~survived[ended] - self.failure[clips]))
-        steps = np.maximum(self.env.episode_step[ended], 1)
-        np.add.at(self.episode_steps, clips, (1 - FAILURE_DECAY) * (steps - self.episode_steps[clips]))
         return ended & survived, ended
 
     def reference_action(self) -> np.ndarray:
