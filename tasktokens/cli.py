@@ -121,21 +121,42 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
+def _labeller(env, expert_path: str, specialists: list[str], hidden: tuple[int, ...]):
+    """The distillation's labeller: the expert, or with `--specialist CLIP=CHECKPOINT` entries an
+    ExpertPerClip that takes those clips' (and their mirrors') labels from their specialists."""
+    import torch
+
+    from tasktokens.envs.motion import MIRROR_SUFFIX
+    from tasktokens.modules.expert import ExpertPerClip, load_tracking_expert
+
+    names = env.base_env.task.motion.names
+    entries = [entry.partition("=") for entry in specialists]
+    for entry, (clip, sep, _) in zip(specialists, entries):
+        if not sep or clip not in names:
+            raise ValueError(f"--specialist takes CLIP=CHECKPOINT with a clip of {names}, got {entry!r}")
+    expert = load_tracking_expert(expert_path, env, hidden)
+    if not entries:
+        return expert
+    assignment = torch.zeros(len(names), dtype=torch.long)
+    for i, (clip, _, _) in enumerate(entries, start=1):
+        for name in (clip, clip + MIRROR_SUFFIX):
+            if name in names:
+                assignment[names.index(name)] = i
+    return ExpertPerClip([expert] + [load_tracking_expert(path, env, hidden) for _, _, path in entries], assignment)
+
+
 def _pretrain_distill(args: argparse.Namespace) -> None:
     import torch
 
     from tasktokens.envs import make_env
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
-    from tasktokens.modules.expert import make_tracking_expert
     from tasktokens.training.distill import DistillConfig, distill
 
     _stop_on_sigterm()
     if args.threads:
         torch.set_num_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text")
-    expert = make_tracking_expert(env, tuple(args.expert_hidden))
-    record = torch.load(args.expert, weights_only=False)
-    expert.load_state_dict(record["actor"])
+    expert = _labeller(env, args.expert, args.specialist, tuple(args.expert_hidden))
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
@@ -158,10 +179,10 @@ def _eval_tracking(args: argparse.Namespace) -> None:
     if isinstance(record, dict) and (record.get("metadata") or {}).get("task"):
         raise ValueError(f"{args.checkpoint} is a `tasktokens train` checkpoint: evaluate it with `tasktokens eval`")
     if "actor" in record:  # a stage-1 expert checkpoint
-        from tasktokens.modules.expert import make_tracking_expert
+        from tasktokens.modules.expert import load_tracking_expert
 
-        expert = make_tracking_expert(make_env("tracking", 1, motion=motion), tuple(args.expert_hidden))
-        expert.load_state_dict(record["actor"])
+        env = make_env("tracking", 1, motion=motion)
+        expert = load_tracking_expert(args.checkpoint, env, tuple(args.expert_hidden))
         runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion)}
         zero_shot = None
     else:
@@ -354,6 +375,8 @@ def main(argv: list[str] | None = None) -> None:
     p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
     p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--specialist", action="append", default=[], metavar="CLIP=CHECKPOINT",
+                   help="label CLIP and its mirror with this stage-1 checkpoint instead (repeatable)")
     p.add_argument("--run-dir", default="runs/distill")
     p.add_argument("--frames", type=int, default=5_000_000)
     p.add_argument("--envs", type=int, default=64)

@@ -12,13 +12,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from pathlib import Path
+
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
-from tasktokens.envs.tasks.tracking import REF_ACTION
+from tasktokens.envs.tasks.tracking import CLIP, REF_ACTION
 from tasktokens.modules.normalized_mlp import NormalizedMLP
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import mlp
@@ -58,3 +61,37 @@ def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: 
 
 def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperator:
     return ValueOperator(NormalizedMLP(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
+
+
+def load_tracking_expert(path: str | Path, env, hidden: Sequence[int] = (512, 256)) -> ProbabilisticActor:
+    """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`), in eval mode."""
+    expert = make_tracking_expert(env, hidden)
+    expert.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["actor"])
+    return expert.eval()
+
+
+class ExpertPerClip(TensorDictModuleBase):
+    """Several tracking experts as one labeller: each env's "loc" comes from the expert assigned to
+    the clip its episode tracks (("task", "clip")). Distillation can then take a clip's labels from
+    a specialist trained on that clip alone (a run-only expert tracks the run clips after 2.6M
+    frames; the all-clip expert had not in 7M).
+
+    Args:
+        experts: tracking experts (TensorDictModules writing "loc").
+        assignment: (num_clips,) index into `experts` for each clip of the env's MotionLibrary.
+    """
+
+    def __init__(self, experts: Sequence[TensorDictModuleBase], assignment: torch.Tensor) -> None:
+        super().__init__()
+        assignment = torch.as_tensor(assignment, dtype=torch.long)
+        if assignment.dim() != 1 or assignment.min() < 0 or assignment.max() >= len(experts):
+            raise ValueError(f"assignment must give each clip an index in [0, {len(experts)}), got {assignment}")
+        self.experts = nn.ModuleList(experts)
+        self.register_buffer("assignment", assignment)
+        self.in_keys = list(dict.fromkeys([k for e in experts for k in e.in_keys] + [CLIP]))
+        self.out_keys = ["loc"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        chosen = self.assignment[tensordict.get(CLIP).reshape(-1)]
+        locs = torch.stack([e(tensordict.clone()).get("loc") for e in self.experts])  # (experts, N, actions)
+        return tensordict.set("loc", locs[chosen, torch.arange(len(chosen))])

@@ -43,3 +43,33 @@ def test_expert_warmup_share_falls_linearly_to_zero():
     assert DistillConfig(expert_warmup_frames=0).expert_share(0) == 0.0
     with pytest.raises(ValueError, match="expert_warmup_frames"):
         DistillConfig(expert_warmup_frames=-1)
+
+
+def test_each_clip_is_labelled_by_its_assigned_expert(motion):
+    import numpy as np
+
+    from tasktokens.modules.expert import ExpertPerClip
+
+    env = make_env("tracking", 3, seed=0, motion=motion)
+    task = env.base_env.task
+    kick = motion.clip_index("kick")
+    task.schedule = (np.array([motion.clip_index("walk"), kick, kick]), np.zeros(3))
+    td = env.reset()
+    experts = [make_tracking_expert(env, hidden=(16,)) for _ in range(2)]
+    torch.nn.init.constant_(experts[1].module[0].module.net[-1].bias, 0.5)  # expert 1 adds 0.5 everywhere
+    assignment = torch.zeros(motion.num_clips, dtype=torch.long)
+    assignment[kick] = 1
+    labels = ExpertPerClip(experts, assignment)(td.clone()).get("loc")
+    ref = td["task", "ref_action"]
+    torch.testing.assert_close(labels[0], ref[0])  # the walk: expert 0, the reference action itself
+    torch.testing.assert_close(labels[1:], ref[1:] + 0.5)
+    with pytest.raises(ValueError, match="assignment"):
+        ExpertPerClip(experts, torch.full((motion.num_clips,), 2))
+
+
+def test_cli_specialist_needs_a_known_clip(tmp_path):
+    from tasktokens.cli import main
+
+    with pytest.raises(SystemExit, match="--specialist takes CLIP=CHECKPOINT"):
+        main(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
+              "--run-dir", str(tmp_path)])

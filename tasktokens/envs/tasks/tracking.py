@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torchrl.data import Composite, Unbounded
+from torchrl.data import Bounded, Composite, Unbounded
 
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary
@@ -25,6 +25,7 @@ from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 
 REF_ACTION = (keys.TASK, "ref_action")  # the PD-tracking action of the next reference frame (reference_action)
+CLIP = (keys.TASK, "clip")  # the index of the clip each env's episode tracks (MotionLibrary.names)
 
 FUTURE_STEPS = (1, 3, 10)
 REFERENCE_OFFSETS = (0, *FUTURE_STEPS)  # steps ahead at which each step reads the reference
@@ -90,6 +91,7 @@ class TrackingTask(Task):
     def observation_spec(self) -> Composite:
         spec = task_spec(self.num_envs, len(FUTURE_STEPS) * self.env.sim.num_bodies * 9)
         spec[REF_ACTION] = Unbounded((self.num_envs, self.env.model.nu))
+        spec[CLIP] = Bounded(0, self.motion.num_clips - 1, (self.num_envs, 1), dtype=torch.int64)
         return spec
 
     # ------------------------------------------------------------ episodes
@@ -212,4 +214,5 @@ class TrackingTask(Task):
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
             keys.TASK_ERROR: self.error.astype(np.float32)[:, None],
             REF_ACTION: self.reference_action().astype(np.float32),
+            CLIP: self.clip[:, None].copy(),
         }
