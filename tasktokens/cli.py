@@ -142,7 +142,8 @@ def _labeller(env, expert_path: str, specialists: list[str], hidden: tuple[int, 
         for name in (clip, clip + MIRROR_SUFFIX):
             if name in names:
                 assignment[names.index(name)] = i
-    return ExpertPerClip([expert] + [load_tracking_expert(path, env, hidden) for _, _, path in entries], assignment)
+    specialist_experts = [load_tracking_expert(path, env, hidden) for _, _, path in entries]
+    return ExpertPerClip([expert, *specialist_experts], assignment)
 
 
 def _pretrain_distill(args: argparse.Namespace) -> None:
@@ -182,7 +183,7 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         from tasktokens.modules.expert import load_tracking_expert
 
         env = make_env("tracking", 1, motion=motion)
-        expert = load_tracking_expert(args.checkpoint, env, tuple(args.expert_hidden))
+        expert = load_tracking_expert(record, env, tuple(args.expert_hidden))  # read once, above
         runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion)}
         zero_shot = None
     else:

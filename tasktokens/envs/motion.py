@@ -243,8 +243,9 @@ class MotionLibrary:
     def body_frames(self, clip: np.ndarray, times: np.ndarray) -> dict[str, np.ndarray]:
         """The reference bodies at the queries, as numpy arrays for per-step use: "pos", "rot"
         (rotation matrices), "lin_vel", "ang_vel" (n, bodies, ...), the hinge angles "hinges"
-        (n, nq - 7) and their velocities "hinge_vel" (n, nv - 6). Rotations blend by normalised lerp, which differs from `state`'s slerp by
-        less than 0.01 rad even where a body turns 0.5 rad between two 30 Hz frames (spinkick)."""
+        (n, nq - 7) and their velocities "hinge_vel" (n, nv - 6). Rotations blend by normalised
+        lerp, which differs from `state`'s slerp by less than 0.01 rad even where a body turns
+        0.5 rad between two 30 Hz frames (spinkick)."""
         a, w = self._frame_index(clip, times)
         out = {}
         for key in ("pos", "lin_vel", "ang_vel"):

@@ -11,7 +11,6 @@ episode fall).
 from __future__ import annotations
 
 from collections.abc import Sequence
-
 from pathlib import Path
 
 import torch
@@ -63,10 +62,14 @@ def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperat
     return ValueOperator(NormalizedMLP(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
 
 
-def load_tracking_expert(path: str | Path, env, hidden: Sequence[int] = (512, 256)) -> ProbabilisticActor:
-    """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`), in eval mode."""
+def load_tracking_expert(checkpoint: str | Path | dict, env,
+                         hidden: Sequence[int] = (512, 256)) -> ProbabilisticActor:
+    """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`: its path, or the record
+    already read from it), in eval mode."""
+    if not isinstance(checkpoint, dict):
+        checkpoint = torch.load(checkpoint, map_location="cpu", weights_only=False)
     expert = make_tracking_expert(env, hidden)
-    expert.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["actor"])
+    expert.load_state_dict(checkpoint["actor"])
     return expert.eval()
 
 
