@@ -1,8 +1,14 @@
 import torch
 
 from tasktokens.envs import make_env
-from tasktokens.envs.priors import NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT_MASK
+from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT_MASK
 from tasktokens.training.masking import TargetMasker
+
+
+def _steps(masker, td, steps):
+    for _ in range(steps):
+        out = masker(td.clone())
+    return out
 
 
 def test_masks_hide_features_and_follow_the_probabilities(motion):
@@ -10,7 +16,7 @@ def test_masks_hide_features_and_follow_the_probabilities(motion):
     td = env.reset()
     assert td[TARGET_MASK].all()
     masker = TargetMasker(512, torch.Generator().manual_seed(0))
-    out = masker(td.clone())
+    out = _steps(masker, td, 5)
     visible, slots = out[TARGET_MASK], out[TARGET_SLOTS]
     assert 0.35 < visible[:, NEAR_STEPS].float().mean() < 0.65  # the far target, shown half the time
     assert 0.35 < out[TEXT_MASK].float().mean() < 0.65
@@ -22,20 +28,54 @@ def test_masks_hide_features_and_follow_the_probabilities(motion):
     assert (out[TARGETS][..., -1][visible] > 0).all()
 
 
-def test_choices_repeat_and_are_redrawn_at_episode_starts():
-    masker = TargetMasker(64, torch.Generator().manual_seed(0), repeat=1.0)
-    before = masker.slots.clone()
-    masker.redraw(torch.zeros(64, dtype=torch.bool))
-    assert torch.equal(masker.slots, before)
+def test_masks_move_one_token_nearer_each_step(motion):
+    env = make_env("tracking", 64, seed=0, priors="jc+text", motion=motion)
+    td = env.reset()
+    masker = TargetMasker(64, torch.Generator().manual_seed(0), repeat=0.0, time_gap=0.0)
+    before = masker(td.clone())[TARGET_SLOTS][:, :NEAR_STEPS]
+    after = masker(td.clone())[TARGET_SLOTS][:, :NEAR_STEPS]
+    assert torch.equal(after[:, :-1], before[:, 1:])
+    assert not torch.equal(after[:, -1], before[:, -1])  # repeat 0: a new mask entered at t+10
+
+
+def test_time_gaps_leave_windows_with_few_near_tokens(motion):
+    """Direction's J.C. prior shows the pelvis at t+10 only; such windows must occur in training
+    (dropping each token with probability 0.1 alone makes them about 1e-8 likely)."""
+    n = 512
+    env = make_env("tracking", n, seed=0, priors="jc+text", motion=motion)
+    td = env.reset()
+    masker = TargetMasker(n, torch.Generator().manual_seed(0), long_term_only=0.0)
+    counts = torch.cat([masker(td.clone())[TARGET_MASK][:, :NEAR_STEPS].sum(1) for _ in range(40)])
+    few = ((counts >= 1) & (counts <= 2)).float().mean()
+    assert 0.02 < few < 0.3 and (counts == NEAR_STEPS).float().mean() > 0.15
+
+
+def test_mask_draws_follow_the_entry_count_rule():
+    n = 8192
+    masker = TargetMasker(n, torch.Generator().manual_seed(0), full_visible=0.1)
+    masks = masker.draw(n)
+    entries = masks.any(-1).sum(1)
+    # one entry: round(U*6+1) = 1 with prob 1/12 (max 7) and round(U*2+1) = 1 with prob 1/4 (max 3)
+    assert abs((entries == 1).float().mean() - 0.9 * (0.9 / 12 + 0.1 / 4)) < 0.015
+    full = masks.flatten(1).all(-1).float().mean()
+    assert 0.08 < full < 0.12  # every entry with both slots only where full_visible drew it
+    assert (entries >= 1).all() and (entries <= ENTRIES).all()
+
+
+def test_episode_choices_hold_and_are_redrawn_at_episode_starts():
+    masker = TargetMasker(64, torch.Generator().manual_seed(0), repeat=1.0, time_gap=0.0)
+    window, text, far = masker.window.clone(), masker.text_on.clone(), masker.far.clone()
+    masker.advance(torch.ones(64, dtype=torch.bool))
+    assert torch.equal(masker.window, window)  # repeat 1, no gap: the same mask keeps entering
     start = torch.zeros(64, dtype=torch.bool)
     start[:32] = True
-    masker.redraw(start)
-    assert torch.equal(masker.slots[32:], before[32:]) and not torch.equal(masker.slots[:32], before[:32])
+    masker.start_episodes(start)
+    assert torch.equal(masker.window[32:], window[32:]) and not torch.equal(masker.window[:32], window[:32])
+    assert torch.equal(masker.text_on[32:], text[32:]) and torch.equal(masker.far[32:], far[32:])
 
 
-def test_full_body_conditioning_is_drawn_with_its_probability():
-    n = 4096
-    masker = TargetMasker(n, torch.Generator().manual_seed(0), full_visible=0.2)
-    full = masker.slots.flatten(1).all(-1).float().mean()
-    assert 0.17 < full < 0.23  # the random subsets alone would show every slot with prob (1/3)^13
-    assert not TargetMasker(n, torch.Generator().manual_seed(0), full_visible=0.0).slots.flatten(1).all(-1).any()
+def test_long_term_only_episodes_hide_every_near_token(motion):
+    env = make_env("tracking", 256, seed=0, priors="jc+text", motion=motion)
+    td = env.reset()
+    masker = TargetMasker(256, torch.Generator().manual_seed(0), long_term_only=1.0)
+    assert not masker(td.clone())[TARGET_MASK][:, :NEAR_STEPS].any()
