@@ -190,7 +190,7 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         from tasktokens.modules.bfm import load_bfm
 
         bfm = load_bfm(args.checkpoint)
-        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion) for c in ("full", "sparse")}
+        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion) for c in ev.CONDITIONING}
         zero_shot = ev.zero_shot_walk(bfm)
     report = {"checkpoint": str(args.checkpoint), "per_clip": runs,
               "summary": {name: ev.summary(rows) for name, rows in runs.items()},

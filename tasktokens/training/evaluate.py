@@ -3,8 +3,10 @@
 Each clip is played from its start for its length (300 steps at most, so 10 s for looping clips),
 one env per clip. A clip succeeds when no body gets farther than 0.5 m from its reference over the
 whole clip; the figures per clip are success, mean body-position error (cm) and episode length.
-BFM policies are evaluated with full conditioning (every conditionable body and the root entry in
-the near-future tokens) and with sparse conditioning (pelvis, head and hands only).
+BFM policies are evaluated under three conditionings, all from the clip's own future: full (every
+conditionable body and the root entry in every near-future token), sparse (pelvis, head and hands
+only) and pelvis_t+10 (the pelvis and the root velocity in the t+10 token alone: the pattern of
+Direction's J.C. prior, sparse in time as well).
 """
 
 from __future__ import annotations
@@ -24,25 +26,36 @@ from tasktokens.training.masking import show_targets
 
 SUCCESS_DRIFT = 0.5
 MAX_STEPS = 300
+
+
+def _conditioning(bodies: tuple[str, ...], root_slots: tuple[bool, bool], tokens: range) -> tuple[torch.Tensor, range]:
+    """(slots (ENTRIES, 2): both slots of `bodies`, the root entry's velocity/heading slots as
+    given; the near tokens shown)."""
+    slots = torch.zeros(ENTRIES, 2, dtype=torch.bool)
+    slots[[CONDITIONABLE_BODIES.index(b) for b in bodies]] = True
+    slots[ENTRIES - 1] = torch.tensor(root_slots)
+    return slots, tokens
+
+
 CONDITIONING = {
-    "full": tuple(range(ENTRIES)),
-    "sparse": tuple(CONDITIONABLE_BODIES.index(b) for b in ("pelvis", "head", "right_hand", "left_hand")),
+    "full": _conditioning(CONDITIONABLE_BODIES, (True, True), range(NEAR_STEPS)),
+    "sparse": _conditioning(("pelvis", "head", "right_hand", "left_hand"), (False, False), range(NEAR_STEPS)),
+    "pelvis_t+10": _conditioning(("pelvis",), (True, False), range(NEAR_STEPS - 1, NEAR_STEPS)),
 }
 Policy = Callable[[TensorDictBase], torch.Tensor]
 
 
 def bfm_policy(bfm, conditioning: str) -> Policy:
-    """The BFM's mean action with only the `conditioning` entries of the near-future tokens shown."""
+    """The BFM's mean action with only the `conditioning` entries and near-future tokens shown."""
     if conditioning not in CONDITIONING:
         raise ValueError(f"conditioning must be one of {sorted(CONDITIONING)}, got {conditioning!r}")
-    entries = torch.zeros(ENTRIES, 2, dtype=torch.bool)
-    entries[list(CONDITIONING[conditioning])] = True
+    entries, tokens = CONDITIONING[conditioning]
 
     def act(td: TensorDictBase) -> torch.Tensor:
         td = td.clone()
         n = td.batch_size[0]
         near = torch.zeros(n, NUM_TARGETS, dtype=torch.bool)
-        near[:, :NEAR_STEPS] = True
+        near[:, tokens] = True
         show_targets(td, entries.expand(n, -1, -1), near)
         td.set(TEXT_MASK, torch.zeros(n, 1, dtype=torch.bool))
         with torch.no_grad():

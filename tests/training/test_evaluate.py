@@ -59,3 +59,19 @@ def test_sparse_conditioning_hides_the_other_bodies_features(two_clips):
     sparse, full = bfm_policy(bfm, "sparse"), bfm_policy(bfm, "full")
     assert torch.equal(sparse(td), sparse(moved))
     assert not torch.equal(full(td), full(moved))
+
+
+def test_pelvis_t10_conditioning_shows_one_token_only(two_clips):
+    """Direction's J.C. pattern: the pelvis in the t+10 token; the other near tokens are hidden."""
+    from tasktokens.envs import make_env
+    from tasktokens.envs.priors import NEAR_STEPS, TARGETS
+
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).eval()
+    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    policy = bfm_policy(bfm, "pelvis_t+10")
+    earlier, last = td.clone(), td.clone()
+    earlier.get(TARGETS)[:, NEAR_STEPS - 2, :6] += 1.0  # the pelvis translation at t+9
+    last.get(TARGETS)[:, NEAR_STEPS - 1, :6] += 1.0  # ... at t+10
+    assert torch.equal(policy(td), policy(earlier))
+    assert not torch.equal(policy(td), policy(last))
