@@ -12,8 +12,8 @@ which leaves windows with one or a few near tokens, as the tasks' hand-made prio
 
 Per episode: the text is shown with probability 0.5; the far target with probability 0.5 (SPEC fix:
 the reference code never showed it, so far-target prompts such as Reach's were out of
-distribution), with entries drawn as above; and with probability 0.2 the near tokens stay hidden
-for the whole episode, so that only the text and the far target condition it.
+distribution), with entries drawn as above; and where either is shown, with probability 0.2 the
+near tokens stay hidden for the whole episode, so that only the text and the far target condition it.
 """
 
 from __future__ import annotations
@@ -74,7 +74,8 @@ class TargetMasker:
         self.window[envs] = self.entering[envs].unsqueeze(1)
         self.far[envs] = self.draw(n) & (self._rand(n) < self.far_visible)[:, None, None]
         self.text_on[envs] = self._rand(n) < self.text_visible
-        self.near_off[envs] = self._rand(n) < self.long_term_only
+        long_term = self.text_on[envs] | self.far[envs].flatten(1).any(1)
+        self.near_off[envs] = long_term & (self._rand(n) < self.long_term_only)
         self.gap_left[envs] = 0
 
     def advance(self, envs: torch.Tensor) -> None:

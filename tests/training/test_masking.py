@@ -75,7 +75,12 @@ def test_episode_choices_hold_and_are_redrawn_at_episode_starts():
 
 
 def test_long_term_only_episodes_hide_every_near_token(motion):
+    """Only where the text or the far target is shown, so no episode is left unconditioned by it."""
     env = make_env("tracking", 256, seed=0, priors="jc+text", motion=motion)
     td = env.reset()
     masker = TargetMasker(256, torch.Generator().manual_seed(0), long_term_only=1.0)
-    assert not masker(td.clone())[TARGET_MASK][:, :NEAR_STEPS].any()
+    out = masker(td.clone())
+    long_term = out[TEXT_MASK][:, 0] | out[TARGET_MASK][:, NEAR_STEPS]
+    near = out[TARGET_MASK][:, :NEAR_STEPS].any(1)
+    assert 0 < long_term.sum() < 256
+    assert not near[long_term].any() and near[~long_term].all()  # an episode with nothing else keeps its near tokens
