@@ -283,13 +283,15 @@ def tracking_prior(task, ctx: PriorState) -> Prior:
     frames.time[:, NEAR_STEPS] = _t(far)
     bodies = [task.env.body_index(b) for b in CONDITIONABLE_BODIES]
     now = task.start_time + task.env.episode_step * dt
-    for k in range(NUM_TARGETS):
-        ahead = (k + 1) * dt if k < NEAR_STEPS else far
-        ref = task._reference_at(np.minimum(now + ahead, task._lengths[task.clip]))
-        frames.pos[:, k] = _t(ref["pos"][:, bodies])
-        frames.rot[:, k] = _t(ref["rot"][:, bodies])
-        frames.root_vel[:, k] = _t(ref["lin_vel"][:, 0])
-        frames.root_yaw[:, k] = _t(np.arctan2(ref["rot"][:, 0, 1, 0], ref["rot"][:, 0, 0, 0]))
+    ahead = np.concatenate((np.broadcast_to(np.arange(1, NEAR_STEPS + 1) * dt, (n, NEAR_STEPS)), far[:, None]), 1)
+    times = np.minimum(now[:, None] + ahead, task._lengths[task.clip][:, None])  # (N, T)
+    # one lookup for every env and token (rows token-major: T blocks of N)
+    ref = task._reference_at(times.T.reshape(-1), np.tile(task.clip, NUM_TARGETS), np.tile(task.lift, NUM_TARGETS))
+    ref = {key: np.swapaxes(value.reshape(NUM_TARGETS, n, *value.shape[1:]), 0, 1) for key, value in ref.items()}
+    frames.pos[:] = _t(ref["pos"][:, :, bodies])
+    frames.rot[:] = _t(ref["rot"][:, :, bodies])
+    frames.root_vel[:] = _t(ref["lin_vel"][:, :, 0])
+    frames.root_yaw[:] = _t(np.arctan2(ref["rot"][:, :, 0, 1, 0], ref["rot"][:, :, 0, 0, 0]))
     frames.slots[:] = True
     frames.visible[:] = True
     return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=task.label_embeddings())
