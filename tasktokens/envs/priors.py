@@ -283,11 +283,7 @@ def tracking_prior(task, ctx: PriorState) -> Prior:
     frames.time[:, NEAR_STEPS] = _t(far)
     bodies = [task.env.body_index(b) for b in CONDITIONABLE_BODIES]
     now = task.start_time + task.env.episode_step * dt
-    ahead = np.concatenate((np.broadcast_to(np.arange(1, NEAR_STEPS + 1) * dt, (n, NEAR_STEPS)), far[:, None]), 1)
-    times = np.minimum(now[:, None] + ahead, task._lengths[task.clip][:, None])  # (N, T)
-    # one lookup for every env and token (rows token-major: T blocks of N)
-    ref = task._reference_at(times.T.reshape(-1), np.tile(task.clip, NUM_TARGETS), np.tile(task.lift, NUM_TARGETS))
-    ref = {key: np.swapaxes(value.reshape(NUM_TARGETS, n, *value.shape[1:]), 0, 1) for key, value in ref.items()}
+    ref = {key: np.swapaxes(value, 0, 1) for key, value in task.references_at(now + frames.time.numpy().T).items()}
     frames.pos[:] = _t(ref["pos"][:, :, bodies])
     frames.rot[:] = _t(ref["rot"][:, :, bodies])
     frames.root_vel[:] = _t(ref["lin_vel"][:, :, 0])

@@ -140,21 +140,19 @@ class TrackingTask(Task):
         key = (self.env.episode_step.tobytes(), self.clip.tobytes(), self.start_time.tobytes())
         if self._frames_key != key:
             offsets = np.array(REFERENCE_OFFSETS)
-            times = self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt
-            times = np.minimum(times, self._lengths[self.clip][None])
-            n = self.num_envs
-            frames = self._reference_at(times.reshape(-1), np.tile(self.clip, len(offsets)), np.tile(self.lift, len(offsets)))
-            self._frames = {k: {name: v[i * n : (i + 1) * n] for name, v in frames.items()}
-                            for i, k in enumerate(REFERENCE_OFFSETS)}
+            frames = self.references_at(self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt)
+            self._frames = {k: {name: v[i] for name, v in frames.items()} for i, k in enumerate(REFERENCE_OFFSETS)}
             self._frames_key = key
         return self._frames[steps_ahead]
 
-    def _reference_at(self, times: np.ndarray, clip: np.ndarray | None = None,
-                      lift: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Clips (default: each env's) at `times` (s), lifted as the episodes' start poses were."""
-        ref = self.motion.body_frames(self.clip if clip is None else clip, times)
-        ref["pos"][..., 2] += (self.lift if lift is None else lift)[:, None]
-        return ref
+    def references_at(self, times: np.ndarray) -> dict[str, np.ndarray]:
+        """Each env's reference at `times` (K, N) seconds into its clip (held at the clip's end),
+        lifted as its start pose was, as (K, N, ...) arrays from one MotionLibrary lookup."""
+        times = np.minimum(times, self._lengths[self.clip][None])
+        k = len(times)
+        ref = self.motion.body_frames(np.tile(self.clip, k), times.reshape(-1))
+        ref["pos"][..., 2] += np.tile(self.lift, k)[:, None]
+        return {name: v.reshape(k, self.num_envs, *v.shape[1:]) for name, v in ref.items()}
 
     # ------------------------------------------------------------ per step
     def reward(self, ctx: StepContext) -> np.ndarray:
