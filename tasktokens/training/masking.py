@@ -65,6 +65,10 @@ class TargetMasker:
         slots[self._rand(n) < self.full_visible] = True
         return slots
 
+    def long_term(self) -> torch.Tensor:
+        """(N,) bool: the episode shows long-horizon conditioning (the text or the far target)."""
+        return self.text_on | self.far.flatten(1).any(1)
+
     def start_episodes(self, envs: torch.Tensor) -> None:
         """New per-episode choices and a full window of one new mask for the envs marked (N,) bool."""
         n = int(envs.sum())
@@ -74,8 +78,7 @@ class TargetMasker:
         self.window[envs] = self.entering[envs].unsqueeze(1)
         self.far[envs] = self.draw(n) & (self._rand(n) < self.far_visible)[:, None, None]
         self.text_on[envs] = self._rand(n) < self.text_visible
-        long_term = self.text_on[envs] | self.far[envs].flatten(1).any(1)
-        self.near_off[envs] = long_term & (self._rand(n) < self.long_term_only)
+        self.near_off[envs] = self.long_term()[envs] & (self._rand(n) < self.long_term_only)
         self.gap_left[envs] = 0
 
     def advance(self, envs: torch.Tensor) -> None:
@@ -84,8 +87,7 @@ class TargetMasker:
         if redraw.any():
             self.entering[redraw] = self.draw(int(redraw.sum()))
         gap_starts = envs & (self.gap_left == 0) & (self._rand(self.num_envs) < self.time_gap)
-        long_term = self.text_on | self.far.flatten(1).any(1)
-        longest = torch.where(long_term, LONG_GAP_STEPS, GAP_STEPS)
+        longest = torch.where(self.long_term(), LONG_GAP_STEPS, GAP_STEPS)
         self.gap_left[gap_starts] = (self._rand(self.num_envs) * longest).long()[gap_starts] + 1
         in_gap = self.gap_left > 0
         self.window[envs] = torch.cat((self.window[envs, 1:], (self.entering & ~in_gap[:, None, None])[envs, None]), 1)
