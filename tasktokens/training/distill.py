@@ -6,7 +6,9 @@ trained on the batch by MSE to the labels plus the ramped KL (objectives/distill
 During a short warm-up (`expert_warmup_frames`) each env executes the expert's action instead with a
 probability falling linearly from 1 to 0 (DAgger's beta mixture): an untrained student falls within
 a few steps, so without it the first batches hold little but falls, which costs CPU hours.
-Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
+`lr_decay_frames` anneals the learning rate linearly to 0 over the run's last frames: at a constant
+rate, DAgger's checkpoints swing by a few clips from one to the next, and the annealed end settles
+them. Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
 checkpoint) and the optimiser state are written atomically every few minutes and at the end.
 """
 
@@ -39,20 +41,28 @@ class DistillConfig:
     lr: float = 2e-4
     kl_ramp_frames: int = 2_000_000
     expert_warmup_frames: int = 300_000
+    lr_decay_frames: int = 0
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         require_positive(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
-        if self.expert_warmup_frames < 0:
-            raise ValueError(f"expert_warmup_frames must be >= 0, got {self.expert_warmup_frames}")
+        for name in ("expert_warmup_frames", "lr_decay_frames"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""
         if self.expert_warmup_frames == 0:
             return 0.0
         return max(0.0, 1.0 - frames / self.expert_warmup_frames)
+
+    def lr_at(self, frames: int) -> float:
+        """`lr`, falling linearly to 0 over the last `lr_decay_frames` of `total_frames`."""
+        if self.lr_decay_frames == 0:
+            return self.lr
+        return self.lr * min(1.0, max(0.0, (self.total_frames - frames) / self.lr_decay_frames))
 
 
 def _future(td: TensorDictBase) -> torch.Tensor:
@@ -111,6 +121,8 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
             while frames < config.total_frames:
                 records = []
                 share = config.expert_share(frames)
+                for group in optimizer.param_groups:
+                    group["lr"] = config.lr_at(frames)
                 for _ in range(config.steps_per_iteration):
                     inputs = bfm_inputs(masker(td.clone(), episode_start))
                     with torch.no_grad():
@@ -136,7 +148,8 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                         optimizer.step()
                 _refresh_normalizers(student, batch)
                 frames += len(batch)
-                stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share}
+                stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share,
+                         "lr": optimizer.param_groups[0]["lr"]}
                 for name, value in stats.items():
                     logger.log_scalar(name, value, step=frames)
                 bar.update(len(batch))

@@ -29,9 +29,11 @@ def test_tiny_distillation_runs_learns_and_resumes(motion, tmp_path):
     saved = load_bfm(tmp_path / "student.pt")
     assert saved.metrics["frames"] == 256
     resumed = BehaviorFoundationModel(TINY)
+    # the resumed run anneals: its last iteration (frames 320-384) trains at a quarter of the rate
     out = distill(env, expert, resumed, DistillConfig(total_frames=384, steps_per_iteration=16, epochs=1,
-                                                      minibatch=32), tmp_path, resume=True, progress=False)
-    assert out["frames"] == 384
+                                                      minibatch=32, lr_decay_frames=256), tmp_path,
+                  resume=True, progress=False)
+    assert out["frames"] == 384 and out["lr"] == pytest.approx(2e-4 * 64 / 256)
     other = BehaviorFoundationModel(BFMConfig(width=8, layers=1, heads=2, ffn=16, token_hidden=(8,)))
     with pytest.raises(ValueError, match="BFM of another size"):
         distill(env, expert, other, config, tmp_path, resume=True, progress=False)
@@ -43,6 +45,14 @@ def test_expert_warmup_share_falls_linearly_to_zero():
     assert DistillConfig(expert_warmup_frames=0).expert_share(0) == 0.0
     with pytest.raises(ValueError, match="expert_warmup_frames"):
         DistillConfig(expert_warmup_frames=-1)
+
+
+def test_lr_is_constant_then_falls_linearly_to_zero_at_the_end():
+    config = DistillConfig(total_frames=1000, lr=1e-3, lr_decay_frames=400)
+    assert [config.lr_at(f) for f in (0, 600, 800, 1000, 1200)] == pytest.approx([1e-3, 1e-3, 5e-4, 0.0, 0.0])
+    assert DistillConfig(lr=1e-3).lr_at(10**9) == 1e-3
+    with pytest.raises(ValueError, match="lr_decay_frames"):
+        DistillConfig(lr_decay_frames=-1)
 
 
 def test_each_clip_is_labelled_by_its_assigned_expert(motion):
