@@ -25,7 +25,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
-from tasktokens.training import require_positive
+from tasktokens.training import require_at_least
 from tasktokens.checkpoints import atomic_save, save_at_exit
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
@@ -47,10 +47,8 @@ class DistillConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
-        for name in ("expert_warmup_frames", "lr_decay_frames"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        require_at_least(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
+        require_at_least(self, ("expert_warmup_frames", "lr_decay_frames"), 0)
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""

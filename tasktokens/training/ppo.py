@@ -33,7 +33,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
-from tasktokens.training import require_positive
+from tasktokens.training import require_at_least
 from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, save_at_exit, slim_state_dict
 from tasktokens.modules.normalized_mlp import NormalizedValue
 from tasktokens.objectives.ppo import make_gae
@@ -57,7 +57,7 @@ class PPOConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        require_positive(self, ("total_frames", "frames_per_batch", "epochs", "minibatch", "eval_every_frames"))
+        require_at_least(self, ("total_frames", "frames_per_batch", "epochs", "minibatch", "eval_every_frames"))
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
 
