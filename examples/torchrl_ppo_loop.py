@@ -24,7 +24,7 @@ args = parser.parse_args()
 frames_per_batch, minibatch, epochs = args.envs * 32, min(512, args.envs * 32), 4
 
 env = make_env("direction", args.envs, seed=0, priors="jc")  # tasktokens
-actor = make_task_token_actor(env, load_bfm(args.bfm))  # tasktokens
+actor = make_task_token_actor(env, load_bfm(args.bfm), log_std=-4.0)  # tasktokens
 critic = make_critic(env, hidden=(512, 512))  # tasktokens
 
 collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=args.frames)

@@ -21,7 +21,8 @@ args = parser.parse_args()
 
 env = make_env("direction", args.envs, seed=0, priors="jc")  # J.C. priors: a pelvis path along the goal
 eval_env = make_env("direction", args.eval_envs, seed=1, eval=True, priors="jc")
-actor = make_task_token_actor(env, load_bfm(args.bfm))  # only its task encoder trains
+actor = make_task_token_actor(env, load_bfm(args.bfm), log_std=-4.0)  # only its task encoder trains; the shipped
+# BFM falls under its own sigma (-2.9), not under exp(-4) (benchmarks/jc_survival.py)
 critic = make_critic(env, hidden=(512, 512))
 config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * 32, minibatch=min(512, args.envs * 32),
                    lr=1e-4, critic_lr=3e-4, grad_clip=50.0, eval_every_frames=max(args.frames // 4, 1))

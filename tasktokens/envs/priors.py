@@ -20,6 +20,7 @@ Features of hidden slots are zero. Keys (TensorDict, batch dims first):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,22 +158,44 @@ def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
 
 
 def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor, facing: torch.Tensor,
-                   dt: float, heights: dict[int, float]) -> TargetFrames:
-    """Targets of an upright walk: every body's xy moves from the root's along `direction` (N, 2) at
-    `speed` (N,), facing `facing` (N,) yaw, at the given heights per body slot; all slots hidden,
-    for the caller to open."""
+                   dt: float, heights: dict[int, float], turn_rate: float | None = None) -> TargetFrames:
+    """Targets of an upright walk at `speed` (N,) toward `direction` (N, 2), facing `facing` (N,)
+    yaw, at the given heights per body slot; all slots hidden, for the caller to open.
+
+    The path turns from the current heading toward the target direction, and the facing toward the
+    target facing, at `turn_rate` rad/s (default TURN_RATE), then goes straight: a humanoid cannot
+    turn round in the third of a second to the t+10 token, and a BFM prompted to falls.
+    """
+    rate = TURN_RATE if turn_rate is None else turn_rate
+    if rate <= 0:
+        raise ValueError(f"turn_rate must be > 0 rad/s, got {rate}")
     n = len(speed)
     frames = TargetFrames.hidden(n)
     frames.time = default_times(n, dt=dt)
-    shift = direction.unsqueeze(1) * (speed.unsqueeze(-1) * frames.time).unsqueeze(-1)  # (N, T, 2)
+    tau = frames.time  # (N, T)
+    start = ctx.heading.unsqueeze(-1)
+    travel = torch.atan2(direction[:, 1], direction[:, 0]).unsqueeze(-1)
+    turn = _wrap(travel - start)
+    turning = torch.minimum(tau, turn.abs() / rate)  # seconds spent turning by each token's time
+    yaw = start + turn.sign() * rate * turning
+    # Arc while turning (the integral of the unit heading), then straight along the target direction.
+    arc = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
+    line = torch.stack((torch.cos(travel), torch.sin(travel)), -1) * (tau - turning).unsqueeze(-1)
+    shift = speed.view(n, 1, 1) * (arc * (turn.sign() / rate).unsqueeze(-1) + line)  # (N, T, 2)
     root_xy = ctx.bodies.pos[:, 0, :2].unsqueeze(1)
     for slot, height in heights.items():
         frames.pos[:, :, slot, :2] = root_xy + shift
         frames.pos[:, :, slot, 2] = height
-    frames.rot[:] = yaw_matrix(facing).view(n, 1, 1, 3, 3)
-    frames.root_vel[..., :2] = (direction * speed.unsqueeze(-1)).unsqueeze(1)
-    frames.root_yaw[:] = facing.unsqueeze(-1)
+    face_turn = _wrap(facing.unsqueeze(-1) - start)
+    face_yaw = start + face_turn.sign() * rate * torch.minimum(tau, face_turn.abs() / rate)
+    frames.rot[:] = yaw_matrix(face_yaw).unsqueeze(2)
+    frames.root_vel[..., :2] = speed.view(n, 1, 1) * torch.stack((torch.cos(yaw), torch.sin(yaw)), -1)
+    frames.root_yaw[:] = face_yaw
     return frames
+
+
+def _wrap(angle: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
 
 
 def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
@@ -182,6 +205,9 @@ def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
 # Mean pelvis and head heights of our humanoid over the walk clip (tests/envs/test_priors.py).
 PELVIS_WALK_HEIGHT = 0.86
 HEAD_WALK_HEIGHT = 1.32
+# rad/s: how fast the walking priors turn (40 deg/s). The turn clips turn 27-91 degrees in their
+# fastest second; J.C.-only on Direction survives more 90-180 degree turns at 0.7 than at 1.0-2.5.
+TURN_RATE = 0.7
 STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
 STRIKE_NEAR = 2.0  # m: closer than this the Strike prior switches to the kick prompt
 

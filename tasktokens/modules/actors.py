@@ -30,11 +30,13 @@ TASK_TOKENS = ("tokens", "task")
 
 class BFMPolicyHead(nn.Module):
     """Runs the BFM (with extra task tokens, if given); fills hidden prior inputs when the env
-    emits none."""
+    emits none. The scale is exp(log_std), the BFM's own fixed sigma when log_std is None."""
 
-    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool, with_task_tokens: bool = True) -> None:
+    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool, with_task_tokens: bool = True,
+                 log_std: float | None = None) -> None:
         super().__init__()
         self.bfm, self.with_priors, self.with_task_tokens = bfm, with_priors, with_task_tokens
+        self.log_std = log_std
 
     def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         *priors, task_tokens = rest if self.with_task_tokens else (*rest, None)
@@ -44,7 +46,8 @@ class BFMPolicyHead(nn.Module):
                       torch.zeros(n, NUM_TARGETS, dtype=torch.bool), torch.zeros(n, TEXT_FEATURES),
                       torch.zeros(n, 1, dtype=torch.bool)]
         loc = self.bfm(observation, *priors, extra_tokens=task_tokens)
-        return loc, self.bfm.log_std.exp().expand_as(loc)
+        log_std = self.bfm.log_std if self.log_std is None else torch.full_like(self.bfm.log_std, self.log_std)
+        return loc, log_std.exp().expand_as(loc)
 
 
 def _has_priors(env) -> bool:
@@ -52,20 +55,21 @@ def _has_priors(env) -> bool:
 
 
 def make_task_token_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int] = (256, 256),
-                          num_tokens: int = 1) -> ProbabilisticActor:
-    """Task Tokens: a trainable TaskEncoder feeding a frozen BFM; a Normal with the BFM's fixed sigma."""
+                          num_tokens: int = 1, log_std: float | None = None) -> ProbabilisticActor:
+    """Task Tokens: a trainable TaskEncoder feeding a frozen BFM; a Normal with the BFM's fixed sigma,
+    or exp(log_std) (a BFM distilled from noise-free rollouts can fall under its own sigma)."""
     if not bfm.frozen:
         raise ValueError("make_task_token_actor needs a frozen BFM (load_bfm() or bfm.freeze()); "
                          "use make_finetune_actor to train the BFM too")
-    return _actor(env, bfm, hidden, num_tokens)
+    return _actor(env, bfm, hidden, num_tokens, log_std)
 
 
 def make_finetune_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int] = (256, 256),
-                        num_tokens: int = 1) -> ProbabilisticActor:
+                        num_tokens: int = 1, log_std: float | None = None) -> ProbabilisticActor:
     """The full fine-tuning baseline: the same graph with every BFM parameter trainable."""
     if bfm.frozen:
         raise ValueError("make_finetune_actor needs an unfrozen BFM (load_bfm(frozen=False))")
-    return _actor(env, bfm, hidden, num_tokens)
+    return _actor(env, bfm, hidden, num_tokens, log_std)
 
 
 def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
@@ -104,14 +108,14 @@ def _normal_actor(env, module) -> ProbabilisticActor:
                               spec=env.full_action_spec_unbatched, return_log_prob=True)
 
 
-def _actor(env, bfm, hidden, num_tokens) -> ProbabilisticActor:
+def _actor(env, bfm, hidden, num_tokens, log_std) -> ProbabilisticActor:
     goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
                                in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])
     with_priors = _has_priors(env)
     prior_keys = [v for k, v in BFM_INPUTS.items() if k != "observation"] if with_priors else []
-    head = TensorDictModule(BFMPolicyHead(bfm, with_priors), in_keys=[keys.OBSERVATION, *prior_keys, TASK_TOKENS],
-                            out_keys=["loc", "scale"])
+    head = TensorDictModule(BFMPolicyHead(bfm, with_priors, log_std=log_std),
+                            in_keys=[keys.OBSERVATION, *prior_keys, TASK_TOKENS], out_keys=["loc", "scale"])
     return _normal_actor(env, TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"]))
 
 

@@ -33,7 +33,7 @@ EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
 # What a run is: resuming a checkpoint that differs in one of these would continue another run (the
 # BFM is checked by its hash when the actor loads).
 RUN_IDENTITY = ("task", "method", "seed")
-ARCHITECTURE = ("priors", "encoder_hidden", "critic_hidden", "mlp_hidden")
+ACTOR_SETTINGS = ("priors", "encoder_hidden", "critic_hidden", "mlp_hidden", "bfm_log_std")
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,10 @@ class TaskTokensConfig:
     encoder_hidden: tuple[int, ...] = (256, 256)
     critic_hidden: tuple[int, ...] = (512, 512)
     mlp_hidden: tuple[int, ...] = (1024, 512)
+    # Exploration noise of the BFM actors (task_tokens, finetune); None: the BFM's own sigma (-2.9).
+    # The shipped BFM was distilled from noise-free rollouts: under its own sigma J.C.-only on
+    # Direction keeps 5 of 96 envs up for 200 steps, under exp(-4) 51 (noise-free: 61).
+    bfm_log_std: float | None = -4.0
     eval_envs: int = EVAL_ENVS
     eval_steps: int | None = None  # None: the eval env's 300-step episode
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(
@@ -51,12 +55,12 @@ class TaskTokensConfig:
 
     @staticmethod
     def paper() -> "TaskTokensConfig":
-        """SPEC section 3: 1024 envs x 32 steps, 6 epochs, minibatch 4096, lr 2e-5 / 1e-4, clip 50."""
+        """SPEC section 3: 1024 envs x 32 steps, 6 epochs, minibatch 4096, lr 2e-5 / 1e-4, clip 50, the
+        BFM's own sigma."""
+        ppo = PPOConfig(total_frames=120_000_000, frames_per_batch=1024 * 32, epochs=6, minibatch=4096, lr=2e-5,
+                        critic_lr=1e-4, grad_clip=50.0, critic_coeff=1.0, eval_every_frames=5_000_000)
         return TaskTokensConfig(num_envs=1024, encoder_hidden=PAPER_HIDDEN, critic_hidden=(1024, 1024, 1024),
-                                eval_envs=1024, ppo=PPOConfig(total_frames=120_000_000, frames_per_batch=1024 * 32,
-                                                              epochs=6, minibatch=4096, lr=2e-5, critic_lr=1e-4,
-                                                              grad_clip=50.0, critic_coeff=1.0,
-                                                              eval_every_frames=5_000_000))
+                                bfm_log_std=None, eval_envs=1024, ppo=ppo)
 
 
 def env_priors(method: str, priors: str) -> str:
@@ -74,7 +78,7 @@ def build_actor(method: str, env, config: TaskTokensConfig, bfm_path: str | Path
     if method == "jc_only":
         return make_jc_actor(env, bfm)
     build = make_task_token_actor if method == "task_tokens" else make_finetune_actor
-    return build(env, bfm, config.encoder_hidden)
+    return build(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
 
 
 def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
@@ -133,7 +137,8 @@ def _read_task_checkpoint(checkpoint: str | Path) -> dict:
 
 
 def check_resumable(checkpoint: Path, metadata: dict) -> None:
-    """Refuse to resume `checkpoint` into a run with another task, method, seed or network shape."""
+    """Refuse to resume `checkpoint` into a run with another task, method, seed, network shape or
+    exploration noise."""
     if not checkpoint.exists():
         return
     try:
@@ -143,7 +148,7 @@ def check_resumable(checkpoint: Path, metadata: dict) -> None:
 
     def describe(meta: dict) -> dict:
         config = _saved_config(meta)
-        return {**{k: meta.get(k) for k in RUN_IDENTITY}, **{k: config.get(k) for k in ARCHITECTURE}}
+        return {**{k: meta.get(k) for k in RUN_IDENTITY}, **{k: config.get(k) for k in ACTOR_SETTINGS}}
 
     before, now = describe(old), describe(metadata)
     differ = {k: (before[k], now[k]) for k in before if before[k] != now[k]}

@@ -36,6 +36,17 @@ def test_task_token_actor_trains_only_the_task_encoder(motion, priors):
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in encoder.net.parameters())
 
 
+def test_bfm_actors_take_their_exploration_noise_from_log_std(motion):
+    env = make_env("direction", 4, seed=0, priors="jc", motion=motion)
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).freeze()
+    td = make_task_token_actor(env, bfm, hidden=(16,), log_std=-4.0)(env.reset())
+    torch.testing.assert_close(td["scale"], torch.full_like(td["scale"], torch.tensor(-4.0).exp().item()))
+    expected = torch.distributions.Normal(td["loc"], td["scale"]).log_prob(td["action"]).sum(-1)
+    torch.testing.assert_close(td["action_log_prob"], expected)
+    assert bfm.log_std.eq(-2.9).all()  # the BFM's own sigma is untouched
+
+
 def test_parameter_ratio_with_the_paper_bfm(motion):
     env = make_env("direction", 1, seed=0, motion=motion)
     bfm = BehaviorFoundationModel(BFMConfig.paper())

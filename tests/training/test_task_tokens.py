@@ -33,6 +33,7 @@ def test_unknown_method():
 def test_paper_config():
     paper = TaskTokensConfig.paper()
     assert paper.num_envs == 1024 and paper.ppo.minibatch == 4096 and paper.ppo.lr == 2e-5
+    assert paper.bfm_log_std is None and TaskTokensConfig().bfm_log_std == -4.0  # the BFM's sigma / the CPU default
 
 
 EVALUATED = replace(SMALL, ppo=replace(SMALL.ppo, total_frames=192, eval_every_frames=128))
@@ -128,10 +129,15 @@ def test_wandb_logging_runs_offline(tmp_path, monkeypatch):
 def test_cli_train_reports_the_eval_success(trained, tmp_path, capsys):
     root, _ = trained
     main(["train", "--task", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2", "--frames", "64",
-          "--eval-envs", "2", "--run-dir", str(tmp_path / "run")])
+          "--eval-envs", "2", "--run-dir", str(tmp_path / "run"), "--bfm-log-std", "bfm"])
     out = capsys.readouterr().out
     assert "direction / task_tokens after 64 frames: eval success" in out and "over 4 windows" in out
     assert (tmp_path / "run" / "curves.png").exists()
+    saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["metadata"]["tasktokens_config"]
+    assert saved["bfm_log_std"] is None  # "bfm": the BFM's own sigma
+    with pytest.raises(SystemExit):
+        main(["train", "--task", "direction", "--bfm-log-std", "small"])
+    assert "expected a log-std (a number) or 'bfm', got 'small'" in capsys.readouterr().err
 
 
 def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
@@ -143,6 +149,9 @@ def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
         train_task("direction", "ppo", run, SMALL, bfm_path=root / "bfm.pt", progress=False)
     with pytest.raises(ValueError, match="seed: 0 there, 1 here"):
         train_task("direction", "task_tokens", run, SMALL, bfm_path=root / "bfm.pt", seed=1, progress=False)
+    with pytest.raises(ValueError, match="bfm_log_std: -4.0 there, None here"):
+        train_task("direction", "task_tokens", run, replace(SMALL, bfm_log_std=None), bfm_path=root / "bfm.pt",
+                   progress=False)
     out = train_task("direction", "ppo", run, SMALL, progress=False, resume=False)  # restart: overwrites
     assert out["frames"] == 128
 

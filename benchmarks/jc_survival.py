@@ -1,0 +1,87 @@
+"""How long the frozen BFM stays up on Direction under its J.C. prior, by action noise and turn rate.
+
+J.C.-only (the shipped BFM on Direction's hand-made prior, nothing trained) on the training env
+(random goals, resets from the MotionLibrary, fall termination), N envs for a fixed number of
+steps. Rows vary the Gaussian noise added to the BFM's action mean (the exploration noise a PPO
+actor through the BFM samples with) and the walking prior's turn rate (`priors.TURN_RATE`; 100
+rad/s is the instant turn of a straight-line prior). It is why `TaskTokensConfig.bfm_log_std`
+and `TURN_RATE` have their values: an actor that falls within seconds gives PPO little to learn
+from.
+
+    python benchmarks/jc_survival.py --results benchmarks/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from tasktokens import keys
+from tasktokens.bench import write_results
+from tasktokens.envs import make_env
+from tasktokens.envs import priors
+from tasktokens.modules.bfm import bfm_inputs, load_bfm
+
+NOISE = (None, -5.0, -4.0, -3.5, -2.9)  # log-std of the action noise; None: the mean action
+
+
+def survival(bfm, num_envs: int, steps: int, log_std: float | None, turn_rate: float, seed: int = 0) -> tuple[int, float]:
+    """(envs never terminated, mean steps before the first termination) over `steps` steps."""
+    default_rate, priors.TURN_RATE = priors.TURN_RATE, turn_rate
+    try:
+        generator = torch.Generator().manual_seed(seed)
+        env = make_env("direction", num_envs, seed=seed, priors="jc", max_episode_steps=steps + 1)
+        td = env.reset()
+        alive, life = np.ones(num_envs, dtype=bool), np.zeros(num_envs)
+        for _ in range(steps):
+            with torch.no_grad():
+                action = bfm(**bfm_inputs(td))
+            if log_std is not None:
+                action = action + np.exp(log_std) * torch.randn(action.shape, generator=generator)
+            td["action"] = action.clamp(-1.0, 1.0)
+            out, td = env.step_and_maybe_reset(td)
+            alive &= ~out["next", keys.DONE].squeeze(-1).numpy()
+            life += alive
+        return int(alive.sum()), float(life.mean())
+    finally:
+        priors.TURN_RATE = default_rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bfm", default=None, help="BFM checkpoint (default: the shipped one)")
+    parser.add_argument("--envs", type=int, default=96)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--results", default=None)
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    start = time.perf_counter()
+    bfm = load_bfm(args.bfm)
+    rates = (priors.TURN_RATE, 100.0)
+    lines = ["| action noise (log-std) | " + " | ".join(f"turn rate {r:g} rad/s" for r in rates) + " |",
+             "|---|" + "---|" * len(rates)]
+    for log_std in NOISE:
+        cells = []
+        for rate in rates:
+            up, life = survival(bfm, args.envs, args.steps, log_std, rate)
+            cells.append(f"{up}/{args.envs} up, {life:.0f} steps")
+        label = "none (mean action)" if log_std is None else f"{log_std:g} (sigma {np.exp(log_std):.3f})"
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        print(lines[-1], flush=True)
+    print("\n".join(lines))
+    if args.results:
+        details = (f"J.C.-only on Direction's training env, {args.envs} envs x {args.steps} steps, seed 0: envs "
+                   f"never terminated (fall), and mean steps to the first termination; BFM "
+                   f"{args.bfm or 'shipped'}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")
+        write_results(args.results, "jc_survival", "The frozen BFM under its J.C. prior: action noise and turn rate",
+                      f"python benchmarks/jc_survival.py --results {args.results}", details,
+                      time.perf_counter() - start, "\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
