@@ -76,8 +76,8 @@ def main() -> None:
     print("\n".join(lines))
     if args.results:
         details = (f"J.C.-only on Direction's training env, {args.envs} envs x {args.steps} steps, seed 0: envs "
-                   f"never terminated (fall), and mean steps to the first termination; BFM "
-                   f"{args.bfm or 'shipped'}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")
+                   f"never terminated (fall), and mean steps to the first termination (survivors count "
+                   f"{args.steps}); BFM {args.bfm or 'shipped'}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")
         write_results(args.results, "jc_survival", "The frozen BFM under its J.C. prior: action noise and turn rate",
                       f"python benchmarks/jc_survival.py --results {args.results}", details,
                       time.perf_counter() - start, "\n".join(lines))

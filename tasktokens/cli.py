@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -208,14 +209,17 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
-def _log_std(text: str) -> str:
-    """argparse type of --bfm-log-std: a number, or "bfm"."""
-    if text != "bfm":
-        try:
-            float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a log-std (a number) or 'bfm', got {text!r}") from None
-    return text
+def _log_std(text: str) -> float | None:
+    """argparse type of --bfm-log-std: a finite number, or "bfm" (None: the BFM's own sigma)."""
+    if text == "bfm":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite log-std or 'bfm', got {text!r}")
+    return value
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -239,8 +243,8 @@ def _train(args: argparse.Namespace) -> None:
         config = replace(config, eval_envs=args.eval_envs)
     if args.eval_every:
         config = replace(config, ppo=replace(config.ppo, eval_every_frames=args.eval_every))
-    if args.bfm_log_std is not None:
-        config = replace(config, bfm_log_std=None if args.bfm_log_std == "bfm" else float(args.bfm_log_std))
+    if hasattr(args, "bfm_log_std"):  # given on the command line
+        config = replace(config, bfm_log_std=args.bfm_log_std)
     config = replace(config, priors=args.priors)
     run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
@@ -419,7 +423,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
     p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
-    p.add_argument("--bfm-log-std", default=None, type=_log_std, metavar="LOG_STD|bfm",
+    p.add_argument("--bfm-log-std", default=argparse.SUPPRESS, type=_log_std, metavar="LOG_STD|bfm",
                    help="exploration noise of the BFM actors (default: the config's; bfm: the BFM's own sigma)")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")
     _add_resume_flags(p)

@@ -158,36 +158,39 @@ def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
 
 
 def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor, facing: torch.Tensor,
-                   dt: float, heights: dict[int, float], turn_rate: float | None = None) -> TargetFrames:
+                   dt: float, heights: dict[int, float], arc: bool = True) -> TargetFrames:
     """Targets of an upright walk at `speed` (N,) toward `direction` (N, 2), facing `facing` (N,)
     yaw, at the given heights per body slot; all slots hidden, for the caller to open.
 
-    The path turns from the current heading toward the target direction, and the facing toward the
-    target facing, at `turn_rate` rad/s (default TURN_RATE), then goes straight: a humanoid cannot
-    turn round in the third of a second to the t+10 token, and a BFM prompted to falls.
+    The facing turns from the current heading toward the target facing at TURN_RATE, then holds: a
+    humanoid cannot turn round in the third of a second to the t+10 token, and a BFM prompted to
+    falls. With `arc` (a walker that faces where it goes) the path bends the same way, from the
+    current heading to the target direction, then goes straight; without it (Steering's walker, which
+    may strafe) the path runs straight along the direction.
     """
-    rate = TURN_RATE if turn_rate is None else turn_rate
-    if rate <= 0:
-        raise ValueError(f"turn_rate must be > 0 rad/s, got {rate}")
     n = len(speed)
     frames = TargetFrames.hidden(n)
     frames.time = default_times(n, dt=dt)
     tau = frames.time  # (N, T)
     start = ctx.heading.unsqueeze(-1)
     travel = torch.atan2(direction[:, 1], direction[:, 0]).unsqueeze(-1)
-    turn = _wrap(travel - start)
-    turning = torch.minimum(tau, turn.abs() / rate)  # seconds spent turning by each token's time
-    yaw = start + turn.sign() * rate * turning
-    # Arc while turning (the integral of the unit heading), then straight along the target direction.
-    arc = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
+    if arc:
+        turn = _wrap(travel - start)
+        turning = torch.minimum(tau, turn.abs() / TURN_RATE)  # seconds spent turning by each token's time
+        yaw = start + turn.sign() * TURN_RATE * turning
+        # The integral of the unit heading while it turns, then the straight line along the direction.
+        bend = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
+        bend = bend * (turn.sign() / TURN_RATE).unsqueeze(-1)
+    else:
+        yaw, turning, bend = travel.expand_as(tau), torch.zeros_like(tau), 0.0
     line = torch.stack((torch.cos(travel), torch.sin(travel)), -1) * (tau - turning).unsqueeze(-1)
-    shift = speed.view(n, 1, 1) * (arc * (turn.sign() / rate).unsqueeze(-1) + line)  # (N, T, 2)
+    shift = speed.view(n, 1, 1) * (bend + line)  # (N, T, 2)
     root_xy = ctx.bodies.pos[:, 0, :2].unsqueeze(1)
     for slot, height in heights.items():
         frames.pos[:, :, slot, :2] = root_xy + shift
         frames.pos[:, :, slot, 2] = height
     face_turn = _wrap(facing.unsqueeze(-1) - start)
-    face_yaw = start + face_turn.sign() * rate * torch.minimum(tau, face_turn.abs() / rate)
+    face_yaw = start + face_turn.sign() * TURN_RATE * torch.minimum(tau, face_turn.abs() / TURN_RATE)
     frames.rot[:] = yaw_matrix(face_yaw).unsqueeze(2)
     frames.root_vel[..., :2] = speed.view(n, 1, 1) * torch.stack((torch.cos(yaw), torch.sin(yaw)), -1)
     frames.root_yaw[:] = face_yaw
@@ -206,7 +209,8 @@ def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
 PELVIS_WALK_HEIGHT = 0.86
 HEAD_WALK_HEIGHT = 1.32
 # rad/s: how fast the walking priors turn (40 deg/s). The turn clips turn 27-91 degrees in their
-# fastest second; J.C.-only on Direction survives more 90-180 degree turns at 0.7 than at 1.0-2.5.
+# fastest second. J.C.-only on Direction survives more 90-180 degree turns at 0.7 than at 1.0-2.5
+# (scratch checks) or at once (benchmarks/jc_survival.py).
 TURN_RATE = 0.7
 STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
 STRIKE_NEAR = 2.0  # m: closer than this the Strike prior switches to the kick prompt
@@ -229,8 +233,9 @@ def _t(array) -> torch.Tensor:
 
 
 def direction_prior(task, ctx: PriorState) -> Prior:
-    """The pelvis walks along the target direction at the target speed: near token t+10 (pelvis
-    translation and rotation, root velocity) and the far token at t+1 s (pelvis translation)."""
+    """The pelvis walks toward the target direction at the target speed, turning to it at TURN_RATE:
+    near token t+10 (pelvis translation and rotation, root velocity) and the far token at t+1 s
+    (pelvis translation)."""
     frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.angle), task.dt,
                             {PELVIS: PELVIS_WALK_HEIGHT})
     frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
@@ -241,10 +246,11 @@ def direction_prior(task, ctx: PriorState) -> Prior:
 
 
 def steering_prior(task, ctx: PriorState) -> Prior:
-    """Walk along the target direction while facing the target facing: near tokens t+5..t+10 with
-    root velocity and heading and the pelvis, and the far token with the head facing the target."""
+    """Walk straight along the target direction while turning to the target facing at TURN_RATE:
+    near tokens t+5..t+10 with root velocity and heading and the pelvis, and the far token with the
+    head facing the target."""
     frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.facing), task.dt,
-                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
+                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT}, arc=False)
     near = slice(4, NEAR_STEPS)
     frames.visible[:, near] = True
     frames.visible[:, NEAR_STEPS] = True
@@ -270,9 +276,10 @@ def reach_prior(task, ctx: PriorState) -> Prior:
 
 
 def strike_prior(task, ctx: PriorState) -> Prior:
-    """The Strike finite-state machine, per env: (1) farther than 2 m from the box, walk straight at
-    it facing it (t+10 and far tokens: pelvis and head, root velocity); (2) closer, hide the targets
-    and prompt "a person performs a kick"; (3) once the box is down, nothing."""
+    """The Strike finite-state machine, per env: (1) farther than 2 m from the box, walk at it,
+    turning to face it at TURN_RATE (t+10 and far tokens: pelvis and head, root velocity); (2)
+    closer, hide the targets and prompt "a person performs a kick"; (3) once the box is down,
+    nothing."""
     from tasktokens.envs.text import KICK
 
     box = _t(task.box_position()[:, :2])

@@ -33,7 +33,7 @@ EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
 # What a run is: resuming a checkpoint that differs in one of these would continue another run (the
 # BFM is checked by its hash when the actor loads).
 RUN_IDENTITY = ("task", "method", "seed")
-ACTOR_SETTINGS = ("priors", "encoder_hidden", "critic_hidden", "mlp_hidden", "bfm_log_std")
+RUN_SETTINGS = ("priors", "encoder_hidden", "critic_hidden", "mlp_hidden", "bfm_log_std")
 
 
 @dataclass(frozen=True)
@@ -125,8 +125,10 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
 
 
 def _saved_config(metadata: dict) -> dict:
-    """The TaskTokensConfig fields (less ppo) a checkpoint's metadata holds, lists back to tuples."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
+    """The TaskTokensConfig fields (less ppo) a checkpoint's metadata holds, lists back to tuples;
+    checkpoints from before bfm_log_std sampled with the BFM's own sigma."""
+    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
+    return {"bfm_log_std": None, **saved}
 
 
 def _read_task_checkpoint(checkpoint: str | Path) -> dict:
@@ -148,10 +150,12 @@ def check_resumable(checkpoint: Path, metadata: dict) -> None:
 
     def describe(meta: dict) -> dict:
         config = _saved_config(meta)
-        return {**{k: meta.get(k) for k in RUN_IDENTITY}, **{k: config.get(k) for k in ACTOR_SETTINGS}}
+        return {**{k: meta.get(k) for k in RUN_IDENTITY}, **{k: config.get(k) for k in RUN_SETTINGS}}
 
     before, now = describe(old), describe(metadata)
     differ = {k: (before[k], now[k]) for k in before if before[k] != now[k]}
+    if "ppo" in (before["method"], now["method"]):
+        differ.pop("bfm_log_std", None)  # the MLP baseline samples with its own sigma
     if differ:
         changes = ", ".join(f"{k}: {a!r} there, {b!r} here" for k, (a, b) in differ.items())
         raise ValueError(f"{checkpoint} belongs to another run ({changes}); pass restart (--restart) "

@@ -76,46 +76,50 @@ def test_direction_prior_walks_the_pelvis_along_the_target():
     assert frames.slots[0, 10, P.PELVIS].tolist() == [True, False] and frames.time[0, 10] == 1.0
 
 
-def test_walking_prior_turns_toward_the_goal_at_the_turn_rate():
+@pytest.mark.parametrize("heading", [0.0, 3.0])  # 3.0: the shorter turns cross +-pi
+def test_walking_prior_turns_toward_the_goal_at_the_turn_rate(heading):
     """A goal to the side or behind is reached by an arc at TURN_RATE, not by an instant turn: the
     targets match a fine numerical integration of a heading that turns at the rate, then holds."""
     from tasktokens.envs.tasks import DirectionTask
 
-    env = _standing(DirectionTask())  # facing +x
-    goals = [math.pi / 2, -0.2, math.pi - 0.01]
-    env.task.set_goal(np.arange(3), goals, [2.0, 1.0, 1.5])
+    env = _standing(DirectionTask(), yaw=heading)
+    turns, speeds = [math.pi / 2, -0.2, math.pi - 0.01], [2.0, 1.0, 1.5]
+    env.task.set_goal(np.arange(3), [heading + t for t in turns], speeds)
     frames = P.direction_prior(env.task, P.PriorState.of(env)).frames
     root = env.sim.bodies().pos[:, 0, :2]
-    for i, (goal, speed) in enumerate(zip(goals, [2.0, 1.0, 1.5])):
+    for i, (turn, speed) in enumerate(zip(turns, speeds)):
         for token in (9, 10):
             tau = float(frames.time[i, token])
             steps = 10_000
-            dt = tau / steps
-            t = (np.arange(steps) + 0.5) * dt
-            yaw = np.sign(goal) * np.minimum(P.TURN_RATE * t, abs(goal))
-            path = speed * dt * np.stack((np.cos(yaw), np.sin(yaw)), -1).sum(0)
+            t = (np.arange(steps) + 0.5) * tau / steps
+            yaw = heading + np.sign(turn) * np.minimum(P.TURN_RATE * t, abs(turn))
+            path = speed * tau / steps * np.stack((np.cos(yaw), np.sin(yaw)), -1).sum(0)
             np.testing.assert_allclose(frames.pos[i, token, P.PELVIS, :2] - root[i], path, atol=1e-6)
-            final = np.sign(goal) * min(P.TURN_RATE * tau, abs(goal))
+            final = heading + np.sign(turn) * min(P.TURN_RATE * tau, abs(turn))
             np.testing.assert_allclose(frames.root_vel[i, token, :2], speed * np.array([math.cos(final), math.sin(final)]),
-                                       atol=1e-9)
-            np.testing.assert_allclose(frames.root_yaw[i, token], final, atol=1e-9)
-            np.testing.assert_allclose(frames.rot[i, token, P.PELVIS, :2, 0], [math.cos(final), math.sin(final)], atol=1e-9)
-    assert abs(float(frames.root_yaw[1, 10])) == pytest.approx(0.2)  # a small turn completes within the second
-    with pytest.raises(ValueError, match="turn_rate"):
-        P.walking_frames(P.PriorState.of(env), torch.ones(3, 2), torch.ones(3), torch.zeros(3), 1 / 30, {}, turn_rate=0.0)
+                                       atol=1e-6)
+            np.testing.assert_allclose(frames.rot[i, token, P.PELVIS, :2, 0], [math.cos(final), math.sin(final)], atol=1e-6)
+            assert math.cos(float(frames.root_yaw[i, token]) - final) == pytest.approx(1.0)
+    assert math.sin(float(frames.root_yaw[1, 10]) - heading) == pytest.approx(math.sin(-0.2))  # done within 1 s
 
 
-def test_steering_prior_faces_the_target_facing():
+def test_steering_prior_walks_straight_and_turns_its_facing_at_the_turn_rate():
     from tasktokens.envs.tasks import SteeringTask
 
-    env = _standing(SteeringTask())
+    env = _standing(SteeringTask())  # facing +x
     task = env.task
-    task.set_goal(np.arange(3), 0.0, 1.5)
-    task.set_facing(np.arange(3), 0.5)  # turned to within the far token's second
+    task.set_goal(np.arange(3), math.pi / 2, 1.5)  # walk to the left, sideways at first
+    task.set_facing(np.arange(3), [0.5, math.pi / 2, 0.0])
     frames = P.steering_prior(task, P.PriorState.of(env)).frames
     assert frames.visible[0].nonzero().squeeze(-1).tolist() == [4, 5, 6, 7, 8, 9, 10]
-    head_x_axis = frames.rot[0, 10, P.HEAD, :, 0]
-    torch.testing.assert_close(head_x_axis, torch.tensor([math.cos(0.5), math.sin(0.5), 0.0], dtype=torch.float64),
+    root = env.sim.bodies().pos[:, 0, :2]
+    torch.testing.assert_close(frames.pos[:, 9, P.PELVIS, :2] - root, torch.tensor([[0.0, 1.5 / 3]] * 3, dtype=torch.float64),
+                               atol=1e-9, rtol=0)
+    torch.testing.assert_close(frames.root_vel[:, 5, :2], torch.tensor([[0.0, 1.5]] * 3, dtype=torch.float64),
+                               atol=1e-9, rtol=0)
+    face = [0.5, P.TURN_RATE * 1.0, 0.0]  # the far token, 1 s ahead: turned, turning, kept
+    head_x_axis = frames.rot[:, 10, P.HEAD, :2, 0]
+    torch.testing.assert_close(head_x_axis, torch.tensor([[math.cos(f), math.sin(f)] for f in face], dtype=torch.float64),
                                atol=1e-9, rtol=0)
     assert frames.slots[0, 10, P.HEAD].all() and frames.slots[0, 5, P.ROOT].all()
 

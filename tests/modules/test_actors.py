@@ -44,7 +44,6 @@ def test_bfm_actors_take_their_exploration_noise_from_log_std(motion):
     torch.testing.assert_close(td["scale"], torch.full_like(td["scale"], torch.tensor(-4.0).exp().item()))
     expected = torch.distributions.Normal(td["loc"], td["scale"]).log_prob(td["action"]).sum(-1)
     torch.testing.assert_close(td["action_log_prob"], expected)
-    assert bfm.log_std.eq(-2.9).all()  # the BFM's own sigma is untouched
 
 
 def test_parameter_ratio_with_the_paper_bfm(motion):

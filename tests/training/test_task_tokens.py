@@ -137,7 +137,10 @@ def test_cli_train_reports_the_eval_success(trained, tmp_path, capsys):
     assert saved["bfm_log_std"] is None  # "bfm": the BFM's own sigma
     with pytest.raises(SystemExit):
         main(["train", "--task", "direction", "--bfm-log-std", "small"])
-    assert "expected a log-std (a number) or 'bfm', got 'small'" in capsys.readouterr().err
+    assert "expected a finite log-std or 'bfm', got 'small'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--task", "direction", "--bfm-log-std", "inf"])
+    assert "got 'inf'" in capsys.readouterr().err
 
 
 def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
@@ -154,6 +157,25 @@ def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
                    progress=False)
     out = train_task("direction", "ppo", run, SMALL, progress=False, resume=False)  # restart: overwrites
     assert out["frames"] == 128
+
+
+@pytest.mark.parametrize("method", ["task_tokens", "ppo"])
+def test_checkpoints_from_before_bfm_log_std_sampled_with_the_bfms_sigma(tmp_path, method):
+    from dataclasses import asdict
+
+    from tasktokens.training.task_tokens import check_resumable
+
+    def metadata(**config):
+        fields = {k: v for k, v in asdict(SMALL).items() if k not in ("ppo", "bfm_log_std")}
+        return {"task": "direction", "method": method, "seed": 0, "bfm": None, "tasktokens_config": {**fields, **config}}
+
+    torch.save({"metadata": metadata(), "frames": 0}, tmp_path / "old.pt")  # no bfm_log_std saved
+    check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=None))
+    if method == "ppo":  # reads no BFM: the setting does not matter
+        check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=-4.0))
+    else:
+        with pytest.raises(ValueError, match="bfm_log_std: None there, -4.0 here"):
+            check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=-4.0))
 
 
 def test_cli_resume_needs_a_checkpoint(tmp_path):
