@@ -175,12 +175,10 @@ def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor
     start = ctx.heading.unsqueeze(-1)
     travel = torch.atan2(direction[:, 1], direction[:, 0]).unsqueeze(-1)
     if arc:
-        turn = _wrap(travel - start)
-        turning = torch.minimum(tau, turn.abs() / TURN_RATE)  # seconds spent turning by each token's time
-        yaw = start + turn.sign() * TURN_RATE * turning
+        yaw, turning, side = _turn_toward(start, travel, tau)
         # The integral of the unit heading while it turns, then the straight line along the direction.
         bend = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
-        bend = bend * (turn.sign() / TURN_RATE).unsqueeze(-1)
+        bend = bend * (side / TURN_RATE).unsqueeze(-1)
     else:
         yaw, turning, bend = travel.expand_as(tau), torch.zeros_like(tau), 0.0
     line = torch.stack((torch.cos(travel), torch.sin(travel)), -1) * (tau - turning).unsqueeze(-1)
@@ -189,16 +187,19 @@ def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor
     for slot, height in heights.items():
         frames.pos[:, :, slot, :2] = root_xy + shift
         frames.pos[:, :, slot, 2] = height
-    face_turn = _wrap(facing.unsqueeze(-1) - start)
-    face_yaw = start + face_turn.sign() * TURN_RATE * torch.minimum(tau, face_turn.abs() / TURN_RATE)
+    face_yaw, _, _ = _turn_toward(start, facing.unsqueeze(-1), tau)
     frames.rot[:] = yaw_matrix(face_yaw).unsqueeze(2)
     frames.root_vel[..., :2] = speed.view(n, 1, 1) * torch.stack((torch.cos(yaw), torch.sin(yaw)), -1)
     frames.root_yaw[:] = face_yaw
     return frames
 
 
-def _wrap(angle: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+def _turn_toward(start: torch.Tensor, target: torch.Tensor, tau: torch.Tensor):
+    """(yaw, seconds spent turning, side +-1) at times tau of a heading that turns from `start` the
+    shorter way to `target` at TURN_RATE, then holds."""
+    turn = torch.remainder(target - start + math.pi, 2 * math.pi) - math.pi
+    turning = torch.minimum(tau, turn.abs() / TURN_RATE)
+    return start + turn.sign() * TURN_RATE * turning, turning, turn.sign()
 
 
 def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
