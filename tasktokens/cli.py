@@ -256,27 +256,15 @@ def _train(args: argparse.Namespace) -> None:
     print(f"curves: {run_dir}/curves.png; checkpoint: {run_dir}/checkpoint.pt")
 
 
-def _load_policy(checkpoint: str | None, jc: str | None, bfm: str | None):
-    """(actor, task, method, priors) from a task checkpoint, or the J.C.-only baseline on task `jc`."""
-    from tasktokens.training.task_tokens import TaskTokensConfig, build_actor, env_priors, load_policy
-
-    if jc:
-        from tasktokens.envs import make_env
-
-        env = make_env(jc, 1, priors="jc")
-        return build_actor("jc_only", env, TaskTokensConfig(), bfm), jc, "jc_only", "jc"
-    actor, meta = load_policy(checkpoint, bfm)
-    priors = meta["tasktokens_config"]["priors"]
-    return actor, meta["task"], meta["method"], env_priors(meta["method"], priors)
-
-
 def _policy(args: argparse.Namespace):
     """The one policy `eval` and `render` take: a CHECKPOINT or --jc TASK."""
     if args.checkpoint and args.jc:
         raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
     if not (args.checkpoint or args.jc):
         raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
-    return _load_policy(args.checkpoint, args.jc, args.bfm)
+    from tasktokens.training.task_tokens import load_eval_policy
+
+    return load_eval_policy(args.checkpoint, args.jc, args.bfm)
 
 
 def _eval(args: argparse.Namespace) -> None:
@@ -304,14 +292,14 @@ def _floats(text: str) -> tuple[float, ...]:
 
 def _sweep(args: argparse.Namespace) -> None:
     from tasktokens.training.sweep import sweep, write_sweep
-    from tasktokens.training.task_tokens import make_eval_env
+    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
     sources = [(c, None) for c in args.checkpoint] + ([(None, args.jc)] if args.jc else [])
     if not sources:
         raise SystemExit("give one or more CHECKPOINTs (of tasktokens train) and/or --jc TASK")
     results, tasks = {}, set()
     for checkpoint, jc in sources:
-        actor, task, method, priors = _load_policy(checkpoint, jc, args.bfm)
+        actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
         tasks.add(task)
         if len(tasks) > 1:
             raise SystemExit(f"a sweep compares policies of one task, got {sorted(tasks)}")

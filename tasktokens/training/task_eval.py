@@ -20,13 +20,16 @@ EVAL_ENVS = 64
 
 
 @torch.no_grad()
-def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | None = None) -> dict[str, float]:
+def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | None = None,
+                  per_window: bool = False) -> dict:
     """Success rate, windows counted, mean episode return and mean task error of `policy` on `env`.
 
     `policy` is a TensorDictModule (an actor: run with its mean) or any callable td -> td that
     writes "action". `env` is a make_env(..., eval=True) env; `steps` defaults to its episode length.
     `seed` re-seeds the env first: evaluations repeated during training then face the same goals,
     so their differences are the policy's, and match a fresh env made with that seed.
+    `per_window` adds each counted window's task goal at its last step ("window_goals", (W, goal))
+    and its outcome ("window_success", (W,) bool), to break the rate down by goal (e.g. speed).
     """
     base = env.base_env
     steps = steps if steps is not None else base.max_episode_steps
@@ -35,7 +38,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     if seed is not None:
         env.set_seed(seed)
     successes = windows = 0
-    returns, errors = [], []
+    returns, errors, goals, outcomes = [], [], [], []
     td = env.reset()
     first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -46,18 +49,25 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
             nxt = data["next"]
             valid = nxt[keys.SUCCESS_VALID].squeeze(-1) & first
             windows += int(valid.sum())
-            successes += int((nxt[keys.SUCCESS].squeeze(-1) & valid).sum())
+            success = nxt[keys.SUCCESS].squeeze(-1) & valid
+            successes += int(success.sum())
+            if per_window:
+                goals.append(data[keys.TASK_GOAL][valid])
+                outcomes.append(success[valid])
             errors.append(nxt[keys.TASK_ERROR].squeeze(-1)[first])
             done = nxt[keys.DONE].squeeze(-1) & first
             returns.append(nxt[keys.EPISODE_REWARD].squeeze(-1)[done])
             first &= ~done
     returns = torch.cat(returns)
-    return {
+    result = {
         "success_rate": successes / windows if windows else float("nan"),
         "windows": float(windows),
         "episode_return": float(returns.mean()) if returns.numel() else float("nan"),
         "task_error": float(torch.cat(errors).mean()),
     }
+    if per_window:
+        result["window_goals"], result["window_success"] = torch.cat(goals), torch.cat(outcomes)
+    return result
 
 
 def _act(policy, td: TensorDictBase) -> TensorDictBase:

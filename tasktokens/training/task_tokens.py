@@ -173,3 +173,16 @@ def load_policy(checkpoint: str | Path, bfm_path: str | Path | None = None):
     load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
     actor.eval()
     return actor, {**metadata, "frames": record["frames"]}
+
+
+def load_eval_policy(checkpoint: str | Path | None, jc_task: str | None = None, bfm_path: str | Path | None = None):
+    """(actor, task, method, priors) of a `train_task` checkpoint or, with jc_task instead, of the
+    J.C.-only baseline on that task: what `make_eval_env` needs to evaluate any method alike."""
+    if (checkpoint is None) == (jc_task is None):
+        raise ValueError("give a checkpoint or a jc_task, not both or neither")
+    if jc_task is not None:
+        env = make_env(jc_task, 1, priors="jc")
+        return build_actor("jc_only", env, TaskTokensConfig(), bfm_path), jc_task, "jc_only", "jc"
+    actor, metadata = load_policy(checkpoint, bfm_path)
+    priors = metadata["tasktokens_config"]["priors"]
+    return actor, metadata["task"], metadata["method"], env_priors(metadata["method"], priors)

@@ -48,3 +48,13 @@ def test_a_policy_without_an_action_is_refused():
         evaluate_task(lambda td: td, make_env("direction", 1, eval=True), steps=1)
     with pytest.raises(ValueError, match="must return the TensorDict"):
         evaluate_task(lambda td: torch.zeros(1, 28), make_env("direction", 1, eval=True), steps=1)
+
+
+def test_per_window_outcomes_carry_the_goal_each_window_was_measured_on():
+    result = evaluate_task(_zero_policy, make_env("direction", 4, seed=0, eval=True), per_window=True)
+    assert result["window_goals"].shape == (8, 3) and result["window_success"].shape == (8,)
+    assert result["window_success"].float().mean().item() == result["success_rate"]
+    # every env closes its first segment at step 199: those windows carry the goal drawn at reset
+    reset_speed = make_env("direction", 4, seed=0, eval=True).reset()["task", "goal"][:, 2]
+    torch.testing.assert_close(result["window_goals"][:4, 2], reset_speed)
+    assert not torch.equal(result["window_goals"][4:, 2], reset_speed)  # the second segments' new goals

@@ -8,7 +8,7 @@ from tasktokens.cli import main
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, save_bfm
 from tasktokens.training.plots import read_scalar
 from tasktokens.training.ppo import PPOConfig
-from tasktokens.training.task_tokens import TaskTokensConfig, load_policy, train_task
+from tasktokens.training.task_tokens import TaskTokensConfig, load_eval_policy, load_policy, train_task
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
                  posterior_hidden=(32,), decoder_hidden=(32,))
@@ -72,6 +72,16 @@ def test_a_checkpoint_rebuilds_its_policy_and_refuses_another_bfm(trained):
         load_policy(root / "run" / "checkpoint.pt", bfm_path=root / "other.pt")
     with pytest.raises(ValueError, match="not a task checkpoint"):
         load_policy(root / "bfm.pt")
+
+
+def test_eval_policies_of_a_checkpoint_and_of_the_jc_baseline(trained):
+    root, _ = trained
+    checkpoint, bfm = root / "run" / "checkpoint.pt", root / "bfm.pt"
+    assert load_eval_policy(checkpoint)[1:] == ("direction", "task_tokens", "jc")
+    assert load_eval_policy(None, "reach", bfm)[1:] == ("reach", "jc_only", "jc")
+    for both_or_neither in ((checkpoint, "direction"), (None, None)):
+        with pytest.raises(ValueError, match="not both or neither"):
+            load_eval_policy(*both_or_neither)
 
 
 def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):

@@ -1,0 +1,107 @@
+"""What Direction's success rule asks of a gait, and where each policy meets it, by target speed.
+
+Direction's segment succeeds when, after the grace period, the root's speed along the target
+direction stays within +-20% of the target at every 30 Hz step (SPEC section 4). Two tables:
+
+1. The straight gaits of the MotionLibrary, measured the way the task measures the humanoid (the
+   root's displacement over one control step): a gait whose fastest step is more than 1.2/0.8 =
+   1.5 times its slowest fails every target speed, even replayed perfectly; and the targets start
+   at 1.2 m/s.
+2. The evaluation's windows (`evaluate_task`, 300-step episodes) split by the target speed they
+   were measured on, for each policy: the reference runs' Task Tokens and PPO-from-scratch
+   checkpoints and the J.C.-only baseline by default.
+
+    python benchmarks/direction_envelope.py --results benchmarks/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from tasktokens.bench import write_results
+from tasktokens.envs.motion import MotionLibrary
+from tasktokens.envs.tasks.direction import SPEED_RANGE, SPEED_TOLERANCE
+from tasktokens.training.task_eval import evaluate_task
+from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+
+STRAIGHT_GAITS = ("walk", "walk_forward", "run")
+SPEED_BINS = ((0.0, 0.0), (SPEED_RANGE[0], 2.0), (2.0, 3.0), (3.0, SPEED_RANGE[1]))  # m/s; (0, 0): stop
+REFERENCE = "reference_runs/direction"
+
+
+def step_speeds(motion: MotionLibrary, clip: str) -> np.ndarray:
+    """The clip's root speed at each 30 Hz step, along its mean direction of travel."""
+    i = motion.clip_index(clip)
+    times = torch.arange(int(motion.num_frames[i]), dtype=torch.double) / motion.fps
+    qpos = motion.pose(torch.full_like(times, i, dtype=torch.long), times)[0].numpy()
+    velocity = np.diff(qpos[:, :2], axis=0) * motion.fps
+    heading = velocity.mean(0) / np.linalg.norm(velocity.mean(0))
+    return velocity @ heading
+
+
+def gait_rows(motion: MotionLibrary) -> list[str]:
+    rows = ["| clip | mean speed | slowest / fastest step | fastest / slowest | target speeds it passes at every step |",
+            "|---|---|---|---|---|"]
+    for clip in STRAIGHT_GAITS:
+        u = step_speeds(motion, clip)
+        low, high = u.max() / (1 + SPEED_TOLERANCE), u.min() / (1 - SPEED_TOLERANCE)
+        passes = f"{low:.2f}-{high:.2f} m/s" if low <= high else "none"
+        rows.append(f"| {clip} | {u.mean():.2f} m/s | {u.min():.2f} / {u.max():.2f} m/s | "
+                    f"{u.max() / u.min():.2f} | {passes} |")
+    return rows
+
+
+def speed_bin_rates(result: dict) -> list[str]:
+    """'rate (windows)' per SPEED_BINS bin and overall, from evaluate_task(..., per_window=True)."""
+    speed, success = result["window_goals"][:, 2], result["window_success"].float()
+    cells = []
+    for low, high in SPEED_BINS:
+        inside = speed == 0 if high == 0 else (speed >= low) & (speed <= high if high == SPEED_RANGE[1] else speed < high)
+        cells.append(f"{success[inside].mean().item():.1%} ({int(inside.sum())})" if inside.any() else "-")
+    return cells + [f"{result['success_rate']:.1%} ({int(result['windows'])})"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", nargs="*", default=[f"{REFERENCE}/task_tokens/checkpoint.pt",
+                                                           f"{REFERENCE}/ppo/checkpoint.pt"])
+    parser.add_argument("--no-jc", action="store_true", help="leave out the J.C.-only baseline")
+    parser.add_argument("--bfm", default=f"{REFERENCE}/bfm.pt")
+    parser.add_argument("--envs", type=int, default=256)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--results", default=None)
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    start = time.perf_counter()
+    gaits = gait_rows(MotionLibrary())
+    print("\n".join(gaits), flush=True)
+    bins = [("stop" if high == 0 else f"{low:g}-{high:g} m/s") for low, high in SPEED_BINS]
+    policies = ["| policy | " + " | ".join(bins) + " | all |", "|---|" + "---|" * (len(bins) + 1)]
+    sources = [(c, None) for c in args.checkpoint] + ([] if args.no_jc else [(None, "direction")])
+    for checkpoint, jc in sources:
+        actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
+        if task != "direction":
+            raise SystemExit(f"{checkpoint} is a {task} checkpoint; this benchmark reads Direction's windows")
+        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed), per_window=True)
+        policies.append(f"| {method} | " + " | ".join(speed_bin_rates(result)) + " |")
+        print(policies[-1], flush=True)
+    table = "\n".join(gaits) + "\n\nSuccess (windows) by the window's target speed:\n\n" + "\n".join(policies)
+    print(table)
+    if args.results:
+        details = (f"gaits: the clips' root displacement per 30 Hz step along their mean direction; success "
+                   f"+-{SPEED_TOLERANCE:.0%} at every step after the grace period. Policies: {args.envs} eval envs "
+                   f"x one 300-step episode, seed {args.seed}, BFM {args.bfm}; checkpoints {', '.join(args.checkpoint)}")
+        write_results(args.results, "direction_envelope",
+                      "Direction: what the success rule asks of a gait, and success by target speed",
+                      f"python benchmarks/direction_envelope.py --results {args.results}", details,
+                      time.perf_counter() - start, table)
+
+
+if __name__ == "__main__":
+    main()
