@@ -77,7 +77,8 @@ def main() -> None:
         rates = []
         for end_to_end in (False, True):
             env = make_env("direction", config.num_envs, seed=0, priors=priors)
-            actor = (make_task_token_actor(env, bfm, config.encoder_hidden) if method == "task_tokens"
+            actor = (make_task_token_actor(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
+                     if method == "task_tokens"
                      else make_mlp_actor(env, config.mlp_hidden))
             critic = make_critic(env, config.critic_hidden)
             if end_to_end:

@@ -168,32 +168,53 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
+def _trained_bfm(checkpoint: str, bfm_path: str | None):
+    """The BFM inside a `tasktokens train` checkpoint's policy, and a line saying which one it is:
+    fine-tuned (finetune) or the frozen one it was trained against (task_tokens)."""
+    from tasktokens.modules.bfm import BehaviorFoundationModel
+    from tasktokens.training.task_tokens import load_policy
+
+    actor, meta = load_policy(checkpoint, bfm_path)
+    bfm = next((m for m in actor.modules() if isinstance(m, BehaviorFoundationModel)), None)
+    if bfm is None:
+        raise SystemExit(f"{checkpoint} is a {meta['method']} checkpoint: its policy has no BFM to track with; "
+                         "evaluate it with `tasktokens eval`")
+    state = "fine-tuned" if meta["method"] == "finetune" else "frozen, unchanged by training"
+    return bfm, f"the BFM of a {meta['task']}/{meta['method']} run at {meta['frames']:,} frames ({state})"
+
+
 def _eval_tracking(args: argparse.Namespace) -> None:
     import json
 
     import torch
 
     from tasktokens.envs import MotionLibrary, make_env
+    from tasktokens.modules.bfm import content_hash
     from tasktokens.training import evaluate as ev
 
+    steps = ev.MAX_STEPS if args.steps is None else args.steps
+    if steps < 1:
+        raise SystemExit(f"--steps must be >= 1, got {steps}")
     record = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     motion = MotionLibrary()
-    if isinstance(record, dict) and (record.get("metadata") or {}).get("task"):
-        raise ValueError(f"{args.checkpoint} is a `tasktokens train` checkpoint: evaluate it with `tasktokens eval`")
-    if "actor" in record:  # a stage-1 expert checkpoint
-        from tasktokens.modules.expert import load_tracking_expert
+    if isinstance(record, dict) and "actor" in record and not (record.get("metadata") or {}).get("task"):
+        from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
         env = make_env("tracking", 1, motion=motion)
         expert = load_tracking_expert(record, env, tuple(args.expert_hidden))  # read once, above
-        runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion)}
-        zero_shot = None
+        runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps)}
+        zero_shot, bfm_hash = None, None
     else:
-        from tasktokens.modules.bfm import load_bfm
+        if isinstance(record, dict) and (record.get("metadata") or {}).get("task"):
+            bfm, which = _trained_bfm(args.checkpoint, args.bfm)
+            print(f"evaluating {which}")
+        else:
+            from tasktokens.modules.bfm import load_bfm
 
-        bfm = load_bfm(args.checkpoint)
-        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion) for c in ev.CONDITIONING}
-        zero_shot = ev.zero_shot_walk(bfm)
-    report = {"checkpoint": str(args.checkpoint), "per_clip": runs,
+            bfm = load_bfm(args.checkpoint)
+        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion, steps) for c in ev.CONDITIONING}
+        zero_shot, bfm_hash = ev.zero_shot_walk(bfm, steps), content_hash(bfm)
+    report = {"checkpoint": str(args.checkpoint), "bfm_hash": bfm_hash, "per_clip": runs,
               "summary": {name: ev.summary(rows) for name, rows in runs.items()},
               "zero_shot_walk_forward_speed": zero_shot}
     for name, rows in runs.items():
@@ -447,9 +468,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--baseline", action="append", default=[], metavar="LABEL=EVAL_JSON",
                    help="a `tasktokens eval --out` result drawn as a dashed success line (repeatable)")
     p.set_defaults(func=_plot)
-    p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM (or stage-1 expert) checkpoint")
+    p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM, a stage-1 expert, or the BFM "
+                                             "in a task_tokens/finetune checkpoint (forgetting)")
     p.add_argument("checkpoint")
     p.add_argument("--out", default=None, help="write the report as JSON here")
+    p.add_argument("--bfm", default=None, help="for a task checkpoint: the BFM it was trained against "
+                                               "(default: the one it names)")
+    p.add_argument("--steps", type=int, default=None, help="steps per clip (default 300: 10 s)")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
     p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from tasktokens.cli import main
-from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, save_bfm
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, content_hash, load_bfm, save_bfm
 from tasktokens.training.plots import read_scalar
 from tasktokens.training.ppo import PPOConfig
 from tasktokens.training.task_tokens import TaskTokensConfig, load_eval_policy, load_policy, train_task
@@ -104,10 +104,25 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
         main(["sweep"])
     with pytest.raises(SystemExit, match="not a task checkpoint"):
         main(["eval", str(root / "bfm.pt")])
-    with pytest.raises(SystemExit, match="evaluate it with `tasktokens eval`"):
-        main(["eval-tracking", checkpoint])
     with pytest.raises(SystemExit, match="friction scale must be >= 0"):
         main(["sweep", checkpoint, "--friction", "-1", "--envs", "1"])
+
+
+def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path):
+    root, _ = trained
+    torch.manual_seed(0)
+    train_task("direction", "finetune", tmp_path / "finetune", SMALL, bfm_path=root / "bfm.pt", progress=False)
+    train_task("direction", "ppo", tmp_path / "ppo", SMALL, progress=False)
+    base = content_hash(load_bfm(root / "bfm.pt"))
+    for checkpoint, unchanged in ((root / "run", True), (tmp_path / "finetune", False)):
+        main(["eval-tracking", str(checkpoint / "checkpoint.pt"), "--steps", "3", "--out", str(tmp_path / "t.json")])
+        report = json.loads((tmp_path / "t.json").read_text())
+        assert (report["bfm_hash"] == base) == unchanged  # Task Tokens' BFM is the one it was given
+        assert set(report["summary"]) == {"full", "sparse", "pelvis_t+10"}
+    with pytest.raises(SystemExit, match="has no BFM to track with"):
+        main(["eval-tracking", str(tmp_path / "ppo" / "checkpoint.pt")])
+    with pytest.raises(SystemExit, match="--steps must be >= 1"):
+        main(["eval-tracking", str(root / "bfm.pt"), "--steps", "0"])
 
 
 def test_render_writes_an_mp4(trained, tmp_path):
