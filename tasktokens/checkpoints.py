@@ -22,6 +22,20 @@ def atomic_save(record: dict, path: str | Path) -> None:
     tmp.replace(path)
 
 
+def env_state_dict(env) -> dict:
+    """What a resumed run must restore of an env: its state_dict and, under a TransformedEnv (whose
+    state_dict holds only its transforms'), the base env's (a task's curriculum)."""
+    base = getattr(env, "base_env", None)
+    return {"env": env.state_dict(), "base_env": base.state_dict() if base is not None else {}}
+
+
+def load_env_state_dict(env, state: dict) -> None:
+    env.load_state_dict(state["env"])
+    base = getattr(env, "base_env", None)
+    if base is not None:
+        base.load_state_dict(state["base_env"])
+
+
 def _is_stop(error: BaseException | None) -> bool:
     """A stop (SIGTERM as SystemExit, Ctrl-C), also when library code turned it into another error
     while handling it (a torchrl context manager raises RuntimeError on its way out)."""

@@ -275,6 +275,13 @@ class HumanoidEnv(EnvBase):
         success = tuple(s.reshape(self.num_envs, 1) for s in self.task.update(ctx, (terminated | truncated)[:, 0]))
         return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 
+    def get_extra_state(self) -> dict:
+        """The task's learnt state (see Task.state_dict), so that env.state_dict() carries it."""
+        return {"task": self.task.state_dict()}
+
+    def set_extra_state(self, state: dict) -> None:
+        self.task.load_state_dict(state["task"])
+
     def fallen(self) -> np.ndarray:
         """(N, 1) bool: a body other than the feet is below fall_height."""
         heights = self.sim.body_arrays().pos[:, self._non_foot, 2]

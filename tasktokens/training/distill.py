@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_at_least
-from tasktokens.checkpoints import atomic_save, save_at_exit
+from tasktokens.checkpoints import atomic_save, env_state_dict, load_env_state_dict, save_at_exit
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
@@ -95,6 +95,8 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
         student.load_state_dict(saved.state_dict())
         record = torch.load(state_path, weights_only=False)
         optimizer.load_state_dict(record["optimizer"])
+        if "env" in record:  # the tracking curriculum; states from before it load without
+            load_env_state_dict(env, record["env"])
         frames = record["frames"]
     generator = torch.Generator().manual_seed(config.seed + frames)
     n = env.batch_size.numel()
@@ -110,7 +112,8 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
 
     def save() -> None:
         save_bfm(student, student_path, metrics={"frames": frames, **stats})
-        atomic_save({"optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config)}, state_path)
+        atomic_save({"optimizer": optimizer.state_dict(), "env": env_state_dict(env), "frames": frames,
+                     "config": asdict(config)}, state_path)
 
     td = env.reset()
     episode_start = torch.ones(n, dtype=torch.bool)

@@ -34,7 +34,8 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_at_least
-from tasktokens.checkpoints import atomic_save, bfm_hashes, load_slim_state_dict, save_at_exit, slim_state_dict
+from tasktokens.checkpoints import (atomic_save, bfm_hashes, env_state_dict, load_env_state_dict, load_slim_state_dict,
+                                    save_at_exit, slim_state_dict)
 from tasktokens.modules.normalized_mlp import NormalizedValue
 from tasktokens.objectives.ppo import make_gae
 
@@ -112,9 +113,10 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
     return losses
 
 
-def _resume(checkpoint: Path, actor, critic, optimizer: torch.optim.Optimizer) -> int:
-    """Load a checkpoint into the networks and Adam's moments; returns its frame count. The learning
-    rates stay the config's (Adam's saved state would restore the old ones)."""
+def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> int:
+    """Load a checkpoint into the env's state (a task's curriculum, a transform's statistics), the
+    networks and Adam's moments; returns its frame count. The learning rates stay the config's
+    (Adam's saved state would restore the old ones). Checkpoints from before the env state load without it."""
     record = torch.load(checkpoint, weights_only=False)
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
@@ -122,6 +124,12 @@ def _resume(checkpoint: Path, actor, critic, optimizer: torch.optim.Optimizer) -
     except RuntimeError as e:  # missing keys or other shapes: not this network's checkpoint
         raise ValueError(f"{checkpoint} does not fit these networks ({str(e).splitlines()[0]} ...); "
                          f"restart (--restart) or use another run directory") from None
+    if "env" in record:
+        try:
+            load_env_state_dict(env, record["env"])
+        except RuntimeError as e:  # other transforms
+            raise ValueError(f"{checkpoint} does not fit this env ({str(e).splitlines()[0]} ...); "
+                             f"restart (--restart) or use another run directory") from None
     lrs = [group["lr"] for group in optimizer.param_groups]
     try:
         optimizer.load_state_dict(record["optimizer"])
@@ -157,7 +165,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                          f"({num_envs}): torchrl's Collector would round the batch up past the storage")
     frames = 0
     if resume and checkpoint.exists():
-        frames = _resume(checkpoint, actor, critic, optimizer)
+        frames = _resume(checkpoint, env, actor, critic, optimizer)
         env.set_seed(config.seed + frames)  # a resumed run draws new goals and starts, not the first ones again
     torch.manual_seed(config.seed + frames)
     gae = make_gae(critic, config.gamma, config.lmbda)
@@ -191,6 +199,7 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
 
     def save() -> None:
         atomic_save({"actor": slim_state_dict(actor), "bfm_hashes": hashes, "critic": critic.state_dict(),
+                     "env": env_state_dict(env),
                      "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
                      "stats": stats, "metadata": metadata or {}}, checkpoint)
 

@@ -1,8 +1,10 @@
 import numpy as np
 import torch
+import pytest
 
 from tasktokens import keys
-from tasktokens.envs import HumanoidEnv, make_env
+from tasktokens.checkpoints import env_state_dict, load_env_state_dict
+from tasktokens.envs import HumanoidEnv, MotionLibrary, make_env
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION
 
@@ -103,3 +105,17 @@ def test_clips_are_drawn_by_failure_whatever_their_length(motion):
     assert weights[kick] == weights[walk]
     task.failure[kick] = 1.0
     assert task.clip_weights()[kick] > task.clip_weights()[walk]
+
+
+def test_the_curriculum_travels_in_the_env_state_dict(motion):
+    env = make_env("tracking", 2, seed=0, motion=motion)
+    env.base_env.task.failure[:] = np.linspace(0, 1, motion.num_clips)
+    state = env_state_dict(env)
+    other = make_env("tracking", 2, seed=1, motion=motion)
+    load_env_state_dict(other, state)
+    assert (other.base_env.task.failure == env.base_env.task.failure).all()
+    fewer = make_env("tracking", 2, seed=0, motion=MotionLibrary(["walk", "run"]))
+    with pytest.raises(ValueError, match="failure rates are of clips"):
+        load_env_state_dict(fewer, state)
+    with pytest.raises(ValueError, match="direction task keeps no state"):
+        load_env_state_dict(make_env("direction", 2), state)

@@ -34,6 +34,19 @@ def test_tiny_training_run_checkpoints_and_resumes(tracking_env, tmp_path):
     assert tracking_env.base_env.rng.initial_seed() == 256  # re-seeded: not the first episodes again
 
 
+def test_a_resumed_run_keeps_the_tracking_curriculum(motion, tmp_path):
+    env = make_env("tracking", 4, seed=0, motion=motion)
+    actor, critic = make_tracking_expert(env, (16,)), make_tracking_critic(env, (16,))
+    config = PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1)
+    train_ppo(env, actor, critic, config, tmp_path, progress=False)
+    learnt = env.base_env.task.failure.copy()
+    assert (learnt != 0.5).any()  # episodes ended and moved the per-clip failure rates
+    fresh = make_env("tracking", 4, seed=0, motion=motion)  # a new process: rates start at 0.5
+    train_ppo(fresh, make_tracking_expert(fresh, (16,)), make_tracking_critic(fresh, (16,)), config, tmp_path,
+              progress=False)  # the run is complete: it only resumes
+    assert (fresh.base_env.task.failure == learnt).all()
+
+
 def test_a_resumed_run_takes_the_new_learning_rate(tracking_env, tmp_path):
     def run(lr: float, frames: int) -> dict:
         actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))

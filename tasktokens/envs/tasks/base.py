@@ -101,6 +101,15 @@ class Task:
         """(N,) bool: the task's own time limit (a reference clip that ends), beside the env's."""
         return np.zeros(self.num_envs, dtype=bool)
 
+    def state_dict(self) -> dict:
+        """What the task has learnt from past episodes (Tracking's per-clip failure rates), for a
+        resumed training run to carry on with; none by default. It travels in env.state_dict()."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state:
+            raise ValueError(f"the {self.name} task keeps no state, got {sorted(state)}")
+
     def markers(self, env_id: int) -> list:
         """Targets to draw when rendering env env_id: tasktokens.envs.render marker tuples."""
         return []

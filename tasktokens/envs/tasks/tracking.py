@@ -94,6 +94,15 @@ class TrackingTask(Task):
         spec[CLIP] = Bounded(0, self.motion.num_clips - 1, (self.num_envs, 1), dtype=torch.int64)
         return spec
 
+    def state_dict(self) -> dict:
+        return {"failure": self.failure.copy(), "clips": list(self.motion.names)}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("clips") != self.motion.names:
+            raise ValueError(f"the saved failure rates are of clips {state.get('clips')}, this env tracks "
+                             f"{self.motion.names}")
+        self.failure[:] = state["failure"]
+
     # ------------------------------------------------------------ episodes
     def clip_weights(self) -> np.ndarray:
         return self.failure + FAILURE_FLOOR
