@@ -264,6 +264,10 @@ def _train(args: argparse.Namespace) -> None:
         config = replace(config, eval_envs=args.eval_envs)
     if args.eval_every:
         config = replace(config, ppo=replace(config.ppo, eval_every_frames=args.eval_every))
+    if args.lr is not None:
+        config = replace(config, ppo=replace(config.ppo, lr=args.lr))
+    if args.critic_lr is not None:
+        config = replace(config, ppo=replace(config.ppo, critic_lr=args.critic_lr))
     if hasattr(args, "bfm_log_std"):  # given on the command line
         config = replace(config, bfm_log_std=args.bfm_log_std)
     config = replace(config, priors=args.priors)
@@ -432,6 +436,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
     p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
+    p.add_argument("--lr", type=float, default=None, help="the actor's (task encoder's) learning rate "
+                                                          "(default: the config's, 1e-4 on CPU)")
+    p.add_argument("--critic-lr", type=float, default=None, help="the critic's learning rate (default: the config's)")
     p.add_argument("--bfm-log-std", default=argparse.SUPPRESS, type=_log_std, metavar="LOG_STD|bfm",
                    help="exploration noise of the BFM actors (default: the config's; bfm: the BFM's own sigma)")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")

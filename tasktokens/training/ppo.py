@@ -17,6 +17,7 @@ and resuming against a different BFM is refused.
 from __future__ import annotations
 
 import json
+import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -59,6 +60,10 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         require_at_least(self, ("total_frames", "frames_per_batch", "epochs", "minibatch", "eval_every_frames"))
+        for name in ("lr", "critic_lr"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"PPOConfig.{name} must be a positive, finite learning rate, got {value}")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
 

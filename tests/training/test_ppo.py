@@ -94,6 +94,9 @@ def test_config_is_checked():
         PPOConfig(frames_per_batch=64, minibatch=128)
     with pytest.raises(ValueError, match="epochs"):
         PPOConfig(epochs=0)
+    for bad in ({"lr": 0.0}, {"lr": float("nan")}, {"critic_lr": -1e-4}):
+        with pytest.raises(ValueError, match="positive, finite learning rate"):
+            PPOConfig(**bad)
 
 
 @pytest.mark.slow

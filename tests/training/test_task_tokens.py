@@ -154,12 +154,14 @@ def test_wandb_logging_runs_offline(tmp_path, monkeypatch):
 def test_cli_train_reports_the_eval_success(trained, tmp_path, capsys):
     root, _ = trained
     main(["train", "--task", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2", "--frames", "64",
-          "--eval-envs", "2", "--run-dir", str(tmp_path / "run"), "--bfm-log-std", "bfm"])
+          "--eval-envs", "2", "--run-dir", str(tmp_path / "run"), "--bfm-log-std", "bfm", "--lr", "1e-3",
+          "--critic-lr", "2e-3"])
     out = capsys.readouterr().out
     assert "direction / task_tokens after 64 frames: eval success" in out and "over 4 windows" in out
     assert (tmp_path / "run" / "curves.png").exists()
-    saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)["metadata"]["tasktokens_config"]
-    assert saved["bfm_log_std"] is None  # "bfm": the BFM's own sigma
+    saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert saved["metadata"]["tasktokens_config"]["bfm_log_std"] is None  # "bfm": the BFM's own sigma
+    assert [g["lr"] for g in saved["optimizer"]["param_groups"]] == [1e-3, 2e-3]  # task encoder, critic
     with pytest.raises(SystemExit):
         main(["train", "--task", "direction", "--bfm-log-std", "small"])
     assert "expected a finite log-std or 'bfm', got 'small'" in capsys.readouterr().err
