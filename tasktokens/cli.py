@@ -115,6 +115,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips))
     hidden = tuple(args.hidden)
+    torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
                        minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
@@ -159,6 +160,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text")
     expert = _labeller(env, args.expert, args.specialist, tuple(args.expert_hidden))
+    torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,

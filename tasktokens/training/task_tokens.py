@@ -81,6 +81,13 @@ def build_actor(method: str, env, config: TaskTokensConfig, bfm_path: str | Path
     return build(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
 
 
+def make_networks(method: str, env, config: TaskTokensConfig, bfm_path: str | Path | None = None, seed: int = 0):
+    """(actor, critic) of a run, initialised from its seed: torch's own generator starts from a
+    random seed in every process, so without this no two runs, and no two seeds, would be comparable."""
+    torch.manual_seed(seed)
+    return build_actor(method, env, config, bfm_path), make_critic(env, config.critic_hidden)
+
+
 def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
                   steps: int | None = None, transforms=()):
     """The paper's evaluation env (300-step episodes, no fall termination), with optional physics transforms."""
@@ -103,8 +110,7 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     if resume:  # before anything is built: a refusal costs no BFM load and leaves no W&B run behind
         check_resumable(run_dir / "checkpoint.pt", metadata)
     env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
-    actor = build_actor(method, env, config, bfm_path)
-    critic = make_critic(env, config.critic_hidden)
+    actor, critic = make_networks(method, env, config, bfm_path, seed)
     eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
     loss = make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon, critic_coeff=config.ppo.critic_coeff)
     loggers = ()

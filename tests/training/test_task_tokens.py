@@ -8,7 +8,8 @@ from tasktokens.cli import main
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, content_hash, load_bfm, save_bfm
 from tasktokens.training.plots import read_scalar
 from tasktokens.training.ppo import PPOConfig
-from tasktokens.training.task_tokens import TaskTokensConfig, load_eval_policy, load_policy, train_task
+from tasktokens.training.task_tokens import (TaskTokensConfig, load_eval_policy, load_policy, make_networks,
+                                             train_task)
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
                  posterior_hidden=(32,), decoder_hidden=(32,))
@@ -23,6 +24,22 @@ def test_every_method_trains(tmp_path, method):
     save_bfm(BehaviorFoundationModel(TINY), tmp_path / "bfm.pt")
     out = train_task("direction", method, tmp_path / method, SMALL, bfm_path=tmp_path / "bfm.pt", progress=False)
     assert out["frames"] == 128
+
+
+def test_a_runs_networks_start_from_its_seed(tmp_path):
+    from tasktokens.envs import make_env
+
+    save_bfm(BehaviorFoundationModel(TINY), tmp_path / "bfm.pt")
+    env = make_env("direction", 2, seed=0, priors="jc")
+
+    def initial(seed: int, process_state: int) -> list[torch.Tensor]:
+        torch.manual_seed(process_state)  # whatever state torch's generator is in
+        actor, critic = make_networks("task_tokens", env, SMALL, tmp_path / "bfm.pt", seed)
+        return [p.clone() for p in (*actor.parameters(), *critic.parameters()) if p.requires_grad]
+
+    first, again, other = initial(0, 11), initial(0, 22), initial(1, 11)
+    assert all(torch.equal(a, b) for a, b in zip(first, again))
+    assert not all(torch.equal(a, b) for a, b in zip(first, other))
 
 
 def test_unknown_method():
