@@ -24,16 +24,24 @@ def atomic_save(record: dict, path: str | Path) -> None:
 
 def env_state_dict(env) -> dict:
     """What a resumed run must restore of an env: its state_dict and, under a TransformedEnv (whose
-    state_dict holds only its transforms'), the base env's (a task's curriculum)."""
-    base = getattr(env, "base_env", None)
+    state_dict holds only its transforms'), the base env's (a HumanoidEnv's task curriculum)."""
+    base = _base_env(env)
     return {"env": env.state_dict(), "base_env": base.state_dict() if base is not None else {}}
 
 
 def load_env_state_dict(env, state: dict) -> None:
     env.load_state_dict(state["env"])
-    base = getattr(env, "base_env", None)
+    base = _base_env(env)
     if base is not None:
         base.load_state_dict(state["base_env"])
+
+
+def _base_env(env):
+    """The env under a TransformedEnv, else None. Not getattr: batched envs (SerialEnv,
+    ParallelEnv) forward unknown attributes to their workers."""
+    from torchrl.envs import TransformedEnv
+
+    return env.base_env if isinstance(env, TransformedEnv) else None
 
 
 def _is_stop(error: BaseException | None) -> bool:

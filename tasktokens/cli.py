@@ -199,7 +199,10 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         raise SystemExit(f"--steps must be >= 1, got {steps}")
     record = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     motion = MotionLibrary()
-    if isinstance(record, dict) and "actor" in record and not (record.get("metadata") or {}).get("task"):
+    task_checkpoint = isinstance(record, dict) and bool((record.get("metadata") or {}).get("task"))
+    if args.bfm is not None and not task_checkpoint:
+        raise SystemExit("--bfm is for a task checkpoint (of `tasktokens train`)")
+    if not task_checkpoint and isinstance(record, dict) and "actor" in record:
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
         env = make_env("tracking", 1, motion=motion)
@@ -207,7 +210,7 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps)}
         zero_shot, bfm_hash = None, None
     else:
-        if isinstance(record, dict) and (record.get("metadata") or {}).get("task"):
+        if task_checkpoint:
             bfm, which = _trained_bfm(args.checkpoint, args.bfm)
             print(f"evaluating {which}")
         else:
@@ -438,8 +441,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
     p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
-    p.add_argument("--lr", type=float, default=None, help="the actor's (task encoder's) learning rate "
-                                                          "(default: the config's, 1e-4 on CPU)")
+    p.add_argument("--lr", type=float, default=None, help="the actor's learning rate: the task encoder's, with "
+                                                          "finetune also the BFM's (default: the config's, 1e-4 on CPU)")
     p.add_argument("--critic-lr", type=float, default=None, help="the critic's learning rate (default: the config's)")
     p.add_argument("--bfm-log-std", default=argparse.SUPPRESS, type=_log_std, metavar="LOG_STD|bfm",
                    help="exploration noise of the BFM actors (default: the config's; bfm: the BFM's own sigma)")

@@ -276,10 +276,12 @@ class HumanoidEnv(EnvBase):
         return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
 
     def get_extra_state(self) -> dict:
-        """The task's learnt state (see Task.state_dict), so that env.state_dict() carries it."""
-        return {"task": self.task.state_dict()}
+        """The task's learnt state (see Task.state_dict), so that this env's state_dict carries it."""
+        return {"task_name": self.task.name, "task": self.task.state_dict()}
 
     def set_extra_state(self, state: dict) -> None:
+        if state.get("task_name", self.task.name) != self.task.name:
+            raise ValueError(f"the saved env state is of a {state['task_name']} env, this is a {self.task.name} env")
         self.task.load_state_dict(state["task"])
 
     def fallen(self) -> np.ndarray:

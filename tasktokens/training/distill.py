@@ -9,7 +9,8 @@ a few steps, so without it the first batches hold little but falls, which costs 
 `lr_decay_frames` anneals the learning rate linearly to 0 over the run's last frames: at a constant
 rate, DAgger's checkpoints swing by a few clips from one to the next, and the annealed end settles
 them. Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
-checkpoint) and the optimiser state are written atomically every few minutes and at the end.
+checkpoint), the optimiser state and the env's (the tracking curriculum) are written atomically
+every few minutes and at the end.
 """
 
 from __future__ import annotations
@@ -96,8 +97,13 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
         record = torch.load(state_path, weights_only=False)
         optimizer.load_state_dict(record["optimizer"])
         if "env" in record:  # the tracking curriculum; states from before it load without
-            load_env_state_dict(env, record["env"])
+            try:
+                load_env_state_dict(env, record["env"])
+            except (RuntimeError, ValueError) as e:  # another task or clip set
+                raise ValueError(f"{state_path} does not fit this env ({str(e).splitlines()[0]}); "
+                                 f"restart (--restart) or use another run directory") from None
         frames = record["frames"]
+        env.set_seed(config.seed + frames)  # a resumed run draws new starts, not the first ones again
     generator = torch.Generator().manual_seed(config.seed + frames)
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator)

@@ -8,7 +8,7 @@ Given an `evaluate` callable, the loop evaluates before training, every `eval_ev
 at the end, and logs its figures as eval_<name>. Scalars go to a torchrl CSVLogger in the run
 directory and to any extra torchrl loggers (WandbLogger, ...).
 
-Resumable: a checkpoint (networks, optimiser, frame count, config, caller metadata) is written
+Resumable: a checkpoint (networks, optimiser, env state, frame count, config, caller metadata) is written
 atomically every few minutes and at the end; `resume=True` continues from it with the frame count
 it had. Checkpoints are slim: a frozen BFM inside the actor is not stored, only its content hash,
 and resuming against a different BFM is refused.
@@ -132,8 +132,8 @@ def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimiz
     if "env" in record:
         try:
             load_env_state_dict(env, record["env"])
-        except RuntimeError as e:  # other transforms
-            raise ValueError(f"{checkpoint} does not fit this env ({str(e).splitlines()[0]} ...); "
+        except (RuntimeError, ValueError) as e:  # other transforms, another task or clip set
+            raise ValueError(f"{checkpoint} does not fit this env ({str(e).splitlines()[0]}); "
                              f"restart (--restart) or use another run directory") from None
     lrs = [group["lr"] for group in optimizer.param_groups]
     try:

@@ -117,5 +117,8 @@ def test_the_curriculum_travels_in_the_env_state_dict(motion):
     fewer = make_env("tracking", 2, seed=0, motion=MotionLibrary(["walk", "run"]))
     with pytest.raises(ValueError, match="failure rates are of clips"):
         load_env_state_dict(fewer, state)
+    direction = make_env("direction", 2)
+    with pytest.raises(ValueError, match="state is of a tracking env, this is a direction env"):
+        load_env_state_dict(direction, state)
     with pytest.raises(ValueError, match="direction task keeps no state"):
-        load_env_state_dict(make_env("direction", 2), state)
+        direction.base_env.task.load_state_dict(state["base_env"]["_extra_state"]["task"])

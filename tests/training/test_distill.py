@@ -34,6 +34,7 @@ def test_tiny_distillation_runs_learns_and_resumes(motion, tmp_path):
                                                       minibatch=32, lr_decay_frames=256), tmp_path,
                   resume=True, progress=False)
     assert out["frames"] == 384 and out["lr"] == pytest.approx(2e-4 * 64 / 256)
+    assert env.base_env.rng.initial_seed() == 256  # re-seeded on resume: not the first episodes again
     fresh = make_env("tracking", 4, seed=0, priors="jc+text", motion=motion)  # as in a new process
     distill(fresh, expert, BehaviorFoundationModel(TINY), DistillConfig(total_frames=384), tmp_path, progress=False)
     assert (env.base_env.task.failure != 0.5).any()  # episodes ended and moved the failure rates

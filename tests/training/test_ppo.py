@@ -1,7 +1,8 @@
 import pytest
 import torch
+from torchrl.envs import SerialEnv
 
-from tasktokens.envs import make_env
+from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks.tracking import REF_ACTION
 from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
 from tasktokens.training.ppo import PPOConfig, train_ppo
@@ -45,6 +46,21 @@ def test_a_resumed_run_keeps_the_tracking_curriculum(motion, tmp_path):
     train_ppo(fresh, make_tracking_expert(fresh, (16,)), make_tracking_critic(fresh, (16,)), config, tmp_path,
               progress=False)  # the run is complete: it only resumes
     assert (fresh.base_env.task.failure == learnt).all()
+    with pytest.raises(ValueError, match="does not fit this env .*failure rates are of clips.*--restart"):
+        other = make_env("tracking", 4, seed=0, motion=MotionLibrary(["walk", "run"]))
+        train_ppo(other, make_tracking_expert(other, (16,)), make_tracking_critic(other, (16,)), config, tmp_path,
+                  progress=False)
+
+
+def test_batched_envs_checkpoint_and_resume(motion, tmp_path):
+    # SerialEnv forwards unknown attributes to its workers: the env state must not be looked up by getattr
+    env = SerialEnv(2, lambda: make_env("tracking", 1, motion=motion))
+    actor, critic = make_tracking_expert(env, (16,)), make_tracking_critic(env, (16,))
+    train_ppo(env, actor, critic, PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1), tmp_path,
+              progress=False)
+    out = train_ppo(env, actor, critic, PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1),
+                    tmp_path, progress=False)
+    assert out["frames"] == 128
 
 
 def test_a_resumed_run_takes_the_new_learning_rate(tracking_env, tmp_path):

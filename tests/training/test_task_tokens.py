@@ -127,7 +127,6 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
 
 def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path):
     root, _ = trained
-    torch.manual_seed(0)
     train_task("direction", "finetune", tmp_path / "finetune", SMALL, bfm_path=root / "bfm.pt", progress=False)
     train_task("direction", "ppo", tmp_path / "ppo", SMALL, progress=False)
     base = content_hash(load_bfm(root / "bfm.pt"))
@@ -140,6 +139,8 @@ def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path)
         main(["eval-tracking", str(tmp_path / "ppo" / "checkpoint.pt")])
     with pytest.raises(SystemExit, match="--steps must be >= 1"):
         main(["eval-tracking", str(root / "bfm.pt"), "--steps", "0"])
+    with pytest.raises(SystemExit, match="--bfm is for a task checkpoint"):
+        main(["eval-tracking", str(root / "bfm.pt"), "--bfm", str(root / "bfm.pt")])
 
 
 def test_render_writes_an_mp4(trained, tmp_path):

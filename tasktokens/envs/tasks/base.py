@@ -103,7 +103,8 @@ class Task:
 
     def state_dict(self) -> dict:
         """What the task has learnt from past episodes (Tracking's per-clip failure rates), for a
-        resumed training run to carry on with; none by default. It travels in env.state_dict()."""
+        resumed training run to carry on with; none by default. It travels in its HumanoidEnv's
+        state_dict (checkpoints.env_state_dict also reaches it under a TransformedEnv)."""
         return {}
 
     def load_state_dict(self, state: dict) -> None:
