@@ -29,11 +29,17 @@ def env_state_dict(env) -> dict:
     return {"env": env.state_dict(), "base_env": base.state_dict() if base is not None else {}}
 
 
-def load_env_state_dict(env, state: dict) -> None:
-    env.load_state_dict(state["env"])
-    base = _base_env(env)
-    if base is not None:
-        base.load_state_dict(state["base_env"])
+def load_env_state_dict(env, state: dict, source: str | Path) -> None:
+    """Restore an env_state_dict into env; one saved from another env (other transforms, another
+    task or clip set) is refused with a ValueError naming `source`, the file it came from."""
+    try:
+        env.load_state_dict(state["env"])
+        base = _base_env(env)
+        if base is not None:
+            base.load_state_dict(state["base_env"])
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"{source} does not fit this env ({str(e).splitlines()[0]}); "
+                         f"restart (--restart) or use another run directory") from None
 
 
 def _base_env(env):

@@ -97,11 +97,7 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
         record = torch.load(state_path, weights_only=False)
         optimizer.load_state_dict(record["optimizer"])
         if "env" in record:  # the tracking curriculum; states from before it load without
-            try:
-                load_env_state_dict(env, record["env"])
-            except (RuntimeError, ValueError) as e:  # another task or clip set
-                raise ValueError(f"{state_path} does not fit this env ({str(e).splitlines()[0]}); "
-                                 f"restart (--restart) or use another run directory") from None
+            load_env_state_dict(env, record["env"], state_path)
         frames = record["frames"]
         env.set_seed(config.seed + frames)  # a resumed run draws new starts, not the first ones again
     generator = torch.Generator().manual_seed(config.seed + frames)

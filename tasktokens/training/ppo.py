@@ -130,11 +130,7 @@ def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimiz
         raise ValueError(f"{checkpoint} does not fit these networks ({str(e).splitlines()[0]} ...); "
                          f"restart (--restart) or use another run directory") from None
     if "env" in record:
-        try:
-            load_env_state_dict(env, record["env"])
-        except (RuntimeError, ValueError) as e:  # other transforms, another task or clip set
-            raise ValueError(f"{checkpoint} does not fit this env ({str(e).splitlines()[0]}); "
-                             f"restart (--restart) or use another run directory") from None
+        load_env_state_dict(env, record["env"], checkpoint)
     lrs = [group["lr"] for group in optimizer.param_groups]
     try:
         optimizer.load_state_dict(record["optimizer"])

@@ -112,13 +112,13 @@ def test_the_curriculum_travels_in_the_env_state_dict(motion):
     env.base_env.task.failure[:] = np.linspace(0, 1, motion.num_clips)
     state = env_state_dict(env)
     other = make_env("tracking", 2, seed=1, motion=motion)
-    load_env_state_dict(other, state)
+    load_env_state_dict(other, state, "saved.pt")
     assert (other.base_env.task.failure == env.base_env.task.failure).all()
     fewer = make_env("tracking", 2, seed=0, motion=MotionLibrary(["walk", "run"]))
     with pytest.raises(ValueError, match="failure rates are of clips"):
-        load_env_state_dict(fewer, state)
+        load_env_state_dict(fewer, state, "saved.pt")
     direction = make_env("direction", 2)
     with pytest.raises(ValueError, match="state is of a tracking env, this is a direction env"):
-        load_env_state_dict(direction, state)
+        load_env_state_dict(direction, state, "saved.pt")
     with pytest.raises(ValueError, match="direction task keeps no state"):
         direction.base_env.task.load_state_dict(state["base_env"]["_extra_state"]["task"])
