@@ -26,8 +26,9 @@ def make_env(task: str | Task = "upright", num_envs: int = 1, *, seed: int | Non
         task: a task name (one of tasktokens.envs.tasks.TASKS) or a Task object.
         num_envs: simulations in the batch.
         seed: seeds the env's generator (resets, goals, physics perturbations).
-        eval: the paper's evaluation setting: 300-step episodes and no termination on falls
-            (a fall then fails the success windows); training uses 1000-step episodes.
+        eval: the paper's evaluation setting: 300-step episodes, no termination on falls (a fall
+            then fails the success windows) and termination on a terminal success (Strike's box
+            down); training uses 1000-step episodes.
         max_episode_steps: overrides the episode length (30 Hz steps).
         priors: "none", "jc", "text" or "jc+text": which prior tokens' raw inputs the env emits.
         reset_mode: "motion" (reference-state init from the MotionLibrary) or "stand".
@@ -40,6 +41,7 @@ def make_env(task: str | Task = "upright", num_envs: int = 1, *, seed: int | Non
     if max_episode_steps is None:
         max_episode_steps = EVAL_EPISODE_STEPS if eval else TRAIN_EPISODE_STEPS
     env_kwargs.setdefault("terminate_on_fall", not eval)
+    env_kwargs.setdefault("success_termination", eval)
     env = HumanoidEnv(task, num_envs, reset_mode=reset_mode, motion=motion, seed=seed, device=device,
                       max_episode_steps=max_episode_steps, priors=priors, **env_kwargs)
     return TransformedEnv(env, Compose(StepCounter(), RewardSum()))

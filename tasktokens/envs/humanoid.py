@@ -58,6 +58,9 @@ class HumanoidEnv(EnvBase):
         fall_height: a body other than the feet below this height (m) is a fall.
         terminate_on_fall: falls end the episode (training); evaluation keeps going, so that a
             fall fails the task's success windows instead.
+        success_termination: a task whose success is a terminal event (Strike's box down) ends the
+            episode there, as the paper's evaluation does; training keeps going, so that the policy
+            also learns what follows.
         max_episode_steps: episodes are truncated after this many control steps (None: never).
         priors: the prior tokens' raw inputs to emit under ("prior", ...): "none", "jc" (the
             task's hand-made joint targets), "text" (its text prompt) or "jc+text"; see priors.py.
@@ -74,7 +77,7 @@ class HumanoidEnv(EnvBase):
     def __init__(self, task: Task | None = None, num_envs: int = 1, *, reset_mode: str = "stand",
                  motion: MotionLibrary | None = None, random_heading: bool = True,
                  frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
-                 max_episode_steps: int | None = None, priors: str = "none", nthread: int | None = None,
+                 success_termination: bool = False, max_episode_steps: int | None = None, priors: str = "none", nthread: int | None = None,
                  seed: int | None = None, device: str | torch.device = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
@@ -93,6 +96,7 @@ class HumanoidEnv(EnvBase):
         self.frame_skip = frame_skip
         self.fall_height = fall_height
         self.terminate_on_fall = terminate_on_fall
+        self.success_termination = success_termination
         self.max_episode_steps = max_episode_steps
         self.episode_step = np.zeros(num_envs, dtype=np.int64)
         self.reset_mode = reset_mode

@@ -236,6 +236,25 @@ def test_strike_success_when_tipped_80_not_70_degrees():
     assert reward[0] == 1.0 and reward[1] == pytest.approx(0.6 * (1 - math.cos(math.radians(70))), rel=1e-4)
 
 
+def test_strike_success_is_the_box_down_at_the_end_and_ends_evaluation_episodes(motion):
+    """SPEC: success is the box down at the episode's end, whether the humanoid stands or not; the
+    eval env ends the episode at the strike (the reference's success termination), training does not."""
+    assert make_env("strike", 1, motion=motion, eval=True).base_env.success_termination
+    assert not make_env("strike", 1, motion=motion).base_env.success_termination
+    for success_termination in (False, True):
+        env = HumanoidEnv(StrikeTask(), num_envs=2, random_heading=False, fall_height=0.0,
+                          success_termination=success_termination, seed=0)
+        env.reset()
+        _tip_box(env, [80.0, 70.0])
+        ctx = env._context(np.zeros((2, 28)))
+        env.task.reward(ctx)
+        assert env.task.terminated(ctx).tolist() == [success_termination, False]
+    env.fall_height = 5.0  # every body is below it: both humanoids have fallen
+    assert env.task.terminated(ctx).all()
+    success, valid = env.task.update(ctx, np.ones(2, dtype=bool))
+    assert valid.tolist() == [True, True] and success.tolist() == [True, False]
+
+
 def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion):
     env = make_env("strike", 512, seed=0, motion=motion)
     env.reset()

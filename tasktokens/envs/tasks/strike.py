@@ -9,8 +9,11 @@ Reward 0.6 clamp(1 - up . up0, 0) + 0.4 exp(-4 clamp(1 - u, 0)^2), u the root's 
 toward the box (the speed term is 0 when u <= 0); 1 once the box is down (its up axis more than
 ~78 degrees from vertical, up . up0 < 0.2). The episode ends on a fall (in evaluation too: a
 humanoid collapsing onto the box is no strike) or when the box is touched by a body that may not
-strike (anything but the right hand and forearm and the feet). Success (one window per episode):
-the box is down at the episode's end and the humanoid is on its feet.
+strike (anything but the right hand and forearm and the feet), and, with the env's
+success_termination (evaluation), when the box is down. Success (one window per episode): the box
+is down at the episode's end (SPEC; the reference's rule with its success termination at
+evaluation). A fall after the strike therefore ends a training episode as a success, and an
+evaluation episode ends at the strike.
 """
 
 from __future__ import annotations
@@ -63,7 +66,6 @@ class StrikeTask(Task):
         forbidden = [a for a, b in zip(adr, names) if b not in STRIKE_BODIES]
         self._forbidden_adr = np.array(forbidden)
         self.up_cos = np.ones(self.num_envs)
-        self.fallen = np.zeros(self.num_envs, dtype=bool)
         self._box_rot = self.sim.batch.bind("xmat").reshape(self.num_envs, -1, 3, 3)[:, self.box_body]
 
     def observation_spec(self) -> Composite:
@@ -98,11 +100,11 @@ class StrikeTask(Task):
         return np.where(self.up_cos < DOWN_COS, 1.0, reward)
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
-        self.fallen = self.env.fallen()[:, 0]
-        return self.fallen | (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)
+        ends = self.env.fallen()[:, 0] | (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)
+        return ends | (self.up_cos < DOWN_COS) if self.env.success_termination else ends
 
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return ended & (self.up_cos < DOWN_COS) & ~self.fallen, ended
+        return ended & (self.up_cos < DOWN_COS), ended
 
     def observe(self, ctx: StepContext) -> dict:
         box_pos, box_rot = self.box_position(), self._box_rot
