@@ -353,7 +353,8 @@ def _render(args: argparse.Namespace) -> None:
     from tasktokens.envs.render import render_rollout, write_video
 
     actor, task, method, priors = _policy(args)
-    env = make_env(task, 1, seed=args.seed, eval=True, priors=priors).base_env
+    # The video goes on past a terminal success (Strike's box down), to show what follows.
+    env = make_env(task, 1, seed=args.seed, eval=True, priors=priors, success_termination=False).base_env
 
     def act(td):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
