@@ -306,7 +306,8 @@ def _eval(args: argparse.Namespace) -> None:
     actor, task, method, priors = _policy(args)
     result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
     print(f"{task} / {method}: success {result['success_rate']:.1%} over {int(result['windows'])} windows, "
-          f"return {result['episode_return']:.1f}, task error {result['task_error']:.3f}")
+          f"return {result['episode_return']:.1f}, task error {result['task_error']:.3f}, "
+          f"fell in {result['fall_rate']:.1%} of the episodes")
     if args.out:
         with open(args.out, "w") as f:
             json.dump({"task": task, "policy": method, **result}, f, indent=1)

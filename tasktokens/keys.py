@@ -24,6 +24,9 @@ MASS = (PHYSICS, "mass")
 # Faults the env recovered from, one flag per env and step (never NaN observations).
 INVALID_PHYSICS = "invalid_physics"
 INVALID_ACTION = "invalid_action"
+# A body other than the feet is below the env's fall height at this step (a fall ends a training
+# episode; evaluation counts the episodes in which one happened).
+FALLEN = "fallen"
 
 # Task entries: the goal the task encoder reads, and success bookkeeping.
 TASK = "task"

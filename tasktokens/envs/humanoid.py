@@ -165,6 +165,7 @@ class HumanoidEnv(EnvBase):
                 ),
                 keys.INVALID_PHYSICS: flag(),
                 keys.INVALID_ACTION: flag(),
+                keys.FALLEN: flag(),
                 keys.SUCCESS: flag(),
                 keys.SUCCESS_VALID: flag(),
             },
@@ -244,7 +245,7 @@ class HumanoidEnv(EnvBase):
             self.episode_step[ids] = 0
             self.task.reset(ids, self._context(None))
         flags = [np.zeros((self.num_envs, 1), dtype=bool) for _ in range(6)]  # separate: never aliased
-        return self._output(self._context(None), None, *flags[:4], (flags[4], flags[5]))
+        return self._output(self._context(None), None, *flags[:4], self.fallen(), (flags[4], flags[5]))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -270,14 +271,15 @@ class HumanoidEnv(EnvBase):
         if failed.size:
             reward[failed] = 0.0
         terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1)
+        fallen = self.fallen()
         if self.terminate_on_fall:
-            terminated |= self.fallen()
+            terminated = terminated | fallen
         truncated = self.task.truncated(ctx).reshape(self.num_envs, 1)
         if self.max_episode_steps is not None:
             truncated = truncated | (self.episode_step >= self.max_episode_steps)[:, None]
         truncated = truncated & ~terminated
         success = tuple(s.reshape(self.num_envs, 1) for s in self.task.update(ctx, (terminated | truncated)[:, 0]))
-        return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, success)
+        return self._output(ctx, reward, terminated, truncated, invalid_physics, invalid_action, fallen, success)
 
     def get_extra_state(self) -> dict:
         """The task's learnt state (see Task.state_dict), so that this env's state_dict carries it."""
@@ -295,7 +297,7 @@ class HumanoidEnv(EnvBase):
 
     def _output(self, ctx: StepContext, reward: np.ndarray | None, terminated: np.ndarray,
                 truncated: np.ndarray, invalid_physics: np.ndarray, invalid_action: np.ndarray,
-                success: tuple[np.ndarray, np.ndarray]) -> TensorDictBase:
+                fallen: np.ndarray, success: tuple[np.ndarray, np.ndarray]) -> TensorDictBase:
         terminated, truncated = torch.from_numpy(terminated), torch.from_numpy(truncated)
         out = TensorDict(
             {
@@ -303,6 +305,7 @@ class HumanoidEnv(EnvBase):
                 keys.PHYSICS: self._physics_entries(),
                 keys.INVALID_PHYSICS: torch.from_numpy(invalid_physics),
                 keys.INVALID_ACTION: torch.from_numpy(invalid_action),
+                keys.FALLEN: torch.from_numpy(fallen),
                 keys.SUCCESS: torch.from_numpy(success[0]),
                 keys.SUCCESS_VALID: torch.from_numpy(success[1]),
                 keys.DONE: terminated | truncated,

@@ -87,6 +87,8 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
     if done.any():
         stats["episode_reward"] = float(data["next", keys.EPISODE_REWARD][done].mean())
         stats["episode_length"] = float(data["next", keys.STEP_COUNT][done].float().mean())
+        if keys.FALLEN in data["next"].keys():  # HumanoidEnv's; other envs may not say
+            stats["episode_fall"] = float(data["next", keys.FALLEN].squeeze(-1)[done].float().mean())
     valid = data["next", keys.SUCCESS_VALID]
     if valid.any():
         stats["success"] = float(data["next", keys.SUCCESS][valid].float().mean())

@@ -22,7 +22,8 @@ EVAL_ENVS = 64
 @torch.no_grad()
 def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | None = None,
                   per_window: bool = False) -> dict:
-    """Success rate, windows counted, mean episode return and mean task error of `policy` on `env`.
+    """Success rate, windows counted, mean episode return, mean task error and fall rate (the share
+    of episodes in which the humanoid fell at some step) of `policy` on `env`.
 
     `policy` is a TensorDictModule (an actor: run with its mean) or any callable td -> td that
     writes "action". `env` is a make_env(..., eval=True) env; `steps` defaults to its episode length.
@@ -41,6 +42,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     returns, errors, goals, outcomes = [], [], [], []
     td = env.reset()
     first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
+    fell = torch.zeros(env.batch_size, dtype=torch.bool)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             if not first.any():
@@ -55,6 +57,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
                 goals.append(data[keys.TASK_GOAL][valid])
                 outcomes.append(success[valid])
             errors.append(nxt[keys.TASK_ERROR].squeeze(-1)[first])
+            fell |= nxt[keys.FALLEN].squeeze(-1) & first
             done = nxt[keys.DONE].squeeze(-1) & first
             returns.append(nxt[keys.EPISODE_REWARD].squeeze(-1)[done])
             first &= ~done
@@ -64,6 +67,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
         "windows": float(windows),
         "episode_return": float(returns.mean()) if returns.numel() else float("nan"),
         "task_error": float(torch.cat(errors).mean()),
+        "fall_rate": float(fell.float().mean()),
     }
     if per_window:
         result["window_goals"], result["window_success"] = torch.cat(goals), torch.cat(outcomes)

@@ -86,6 +86,7 @@ def test_falls_terminate():
     td = env.reset()
     for step in range(90):  # zero action crouches (knee targets mid-range) and falls
         td = env.step(td.set(keys.ACTION, _zeros(env)))
+        assert torch.equal(td["next", keys.FALLEN], td["next", keys.TERMINATED])
         if td["next", keys.TERMINATED].all():
             break
         td = td["next"]

@@ -18,6 +18,15 @@ def test_every_closed_window_is_counted_once():
     assert 0.0 <= result["success_rate"] <= 1.0 and result["task_error"] > 0
 
 
+def test_fall_rate_is_the_share_of_episodes_with_a_fall():
+    # from the standing pose the zero action crouches and falls within 90 steps (tests/envs/test_humanoid.py)
+    falling = make_env("direction", 2, seed=0, eval=True, reset_mode="stand")
+    assert evaluate_task(_zero_policy, falling, steps=120)["fall_rate"] == 1.0
+    assert evaluate_task(_zero_policy, falling, steps=5)["fall_rate"] == 0.0
+    never = make_env("direction", 2, seed=0, eval=True, reset_mode="stand", fall_height=0.0)
+    assert evaluate_task(_zero_policy, never, steps=120)["fall_rate"] == 0.0
+
+
 def test_a_seeded_evaluation_repeats_and_matches_a_fresh_env():
     def wobble(td):  # a policy whose result depends on the goals it meets
         goal = td["task", "goal"][:, :1].float()
