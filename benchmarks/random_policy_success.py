@@ -1,6 +1,7 @@
 """Success rate of a uniform random policy on every task: the floor any trained policy must beat.
 
-Evaluation envs (make_env(..., eval=True): 300-step episodes, no fall termination), uniform random
+Evaluation envs (make_env(..., eval=True): 300-step episodes, no fall termination, Strike's episode
+ends when the box is down), uniform random
 actions in [-1, 1], until at least --windows success windows have closed per task.
 
     python benchmarks/random_policy_success.py --windows 256 --results benchmarks/RESULTS.md
@@ -50,7 +51,7 @@ def main() -> None:
     if args.results:
         command = (f"python benchmarks/random_policy_success.py --windows {args.windows} --envs {args.envs} "
                    f"--seed {args.seed} --results {args.results}")
-        details = "eval envs (300-step episodes, no fall termination), uniform random actions"
+        details = "eval envs (300-step episodes, no fall termination, Strike ends at the strike), uniform random actions"
         write_results(args.results, "random_policy_success", "Random-policy success (the floor a trained policy must beat)",
                       command, details, time.perf_counter() - start, "\n".join(lines))
 

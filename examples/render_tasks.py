@@ -28,7 +28,7 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     for task in args.tasks.split(","):
-        env = make_env(task, 1, seed=args.seed, eval=True).base_env
+        env = make_env(task, 1, seed=args.seed, eval=True, success_termination=False).base_env
         frames = render_rollout(env, args.steps)
         Image.fromarray(frames[-1]).save(args.out / f"{task}.png")
         try:

@@ -2,7 +2,9 @@
 
 30 Hz control over 120 Hz physics (4 substeps). Actions in [-1, 1] per hinge become PD targets
 (offset + scale * a) of position actuators. Resets are partial (only the envs marked in "_reset"),
-to a standing pose or to a MotionLibrary frame (reference-state init). Falls terminate.
+to a standing pose or to a MotionLibrary frame (reference-state init). Every step says whether
+the humanoid has fallen (`fallen`); falls end training episodes, and with `success_termination`
+a terminal success (Strike's box down) ends the episode.
 
 Faults never crash the env and never produce NaN observations:
 
@@ -77,8 +79,8 @@ class HumanoidEnv(EnvBase):
     def __init__(self, task: Task | None = None, num_envs: int = 1, *, reset_mode: str = "stand",
                  motion: MotionLibrary | None = None, random_heading: bool = True,
                  frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
-                 success_termination: bool = False, max_episode_steps: int | None = None, priors: str = "none", nthread: int | None = None,
-                 seed: int | None = None, device: str | torch.device = "cpu") -> None:
+                 success_termination: bool = False, max_episode_steps: int | None = None, priors: str = "none",
+                 nthread: int | None = None, seed: int | None = None, device: str | torch.device = "cpu") -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         if not isinstance(frame_skip, int) or frame_skip < 1:

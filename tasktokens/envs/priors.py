@@ -291,7 +291,7 @@ def strike_prior(task, ctx: PriorState) -> Prior:
     speed = torch.full_like(distance, STRIKE_APPROACH_SPEED)
     frames = walking_frames(ctx, direction, speed, facing, task.env.control_dt,
                             {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
-    down = torch.from_numpy(task.up_cos < 0.2)
+    down = torch.from_numpy(task.box_down())
     approach = (distance >= STRIKE_NEAR) & ~down
     frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = approach.unsqueeze(-1)
     frames.slots[:, NEAR_STEPS - 1, PELVIS] = True

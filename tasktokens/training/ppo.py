@@ -87,7 +87,9 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
     if done.any():
         stats["episode_reward"] = float(data["next", keys.EPISODE_REWARD][done].mean())
         stats["episode_length"] = float(data["next", keys.STEP_COUNT][done].float().mean())
-        if keys.FALLEN in data["next"].keys():  # HumanoidEnv's; other envs may not say
+        # the share of finished episodes whose last step is a fall: with fall termination (training's
+        # default), the episodes that ended by a fall. HumanoidEnv's flag; other envs may not have it.
+        if keys.FALLEN in data["next"].keys():
             stats["episode_fall"] = float(data["next", keys.FALLEN].squeeze(-1)[done].float().mean())
     valid = data["next", keys.SUCCESS_VALID]
     if valid.any():

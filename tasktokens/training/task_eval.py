@@ -2,8 +2,8 @@
 
 Every env plays one episode from step 0 (one episode length); success is counted per evaluation
 window (SPEC section 4: a segment of Direction/Steering/Reach, the episode of Strike and Long Jump)
-over the windows that closed in those first episodes. An episode that ends early (Strike's illegal
-hit, Long Jump's landing) counts once: the env's restarted episodes are not counted, or envs that
+over the windows that closed in those first episodes. An episode that ends early (Strike's box
+down, fall or illegal hit; Long Jump's landing) counts once: the env's restarted episodes are not counted, or envs that
 fail fast would weigh more than envs that play to the end.
 """
 

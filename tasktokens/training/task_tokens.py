@@ -90,7 +90,8 @@ def make_networks(method: str, env, config: TaskTokensConfig, bfm_path: str | Pa
 
 def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
                   steps: int | None = None, transforms=()):
-    """The paper's evaluation env (300-step episodes, no fall termination), with optional physics transforms."""
+    """The paper's evaluation env (make_env(eval=True): 300-step episodes, no fall termination, the
+    episode ends at a terminal success), with optional physics transforms."""
     env = make_env(task, num_envs, seed=seed + EVAL_SEED_OFFSET, eval=True, priors=env_priors(method, priors),
                    max_episode_steps=steps)
     for transform in transforms:

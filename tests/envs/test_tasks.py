@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from tasktokens import keys
@@ -66,8 +67,8 @@ def test_direction_reward_terms():
     assert still[0] == pytest.approx(-0.3)  # for a stand-still target the error is absolute
 
 
-def _env(task, n=2):
-    env = HumanoidEnv(task, num_envs=n, random_heading=False, fall_height=0.0, seed=0)
+def _env(task, n=2, **kwargs):
+    env = HumanoidEnv(task, num_envs=n, random_heading=False, fall_height=0.0, seed=0, **kwargs)
     env.reset()
     return env
 
@@ -242,9 +243,7 @@ def test_strike_success_is_the_box_down_at_the_end_and_ends_evaluation_episodes(
     assert make_env("strike", 1, motion=motion, eval=True).base_env.success_termination
     assert not make_env("strike", 1, motion=motion).base_env.success_termination
     for success_termination in (False, True):
-        env = HumanoidEnv(StrikeTask(), num_envs=2, random_heading=False, fall_height=0.0,
-                          success_termination=success_termination, seed=0)
-        env.reset()
+        env = _env(StrikeTask(), success_termination=success_termination)
         _tip_box(env, [80.0, 70.0])
         ctx = env._context(np.zeros((2, 28)))
         env.task.reward(ctx)
@@ -253,6 +252,16 @@ def test_strike_success_is_the_box_down_at_the_end_and_ends_evaluation_episodes(
     assert env.task.terminated(ctx).all()
     success, valid = env.task.update(ctx, np.ones(2, dtype=bool))
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
+
+
+def test_strike_eval_step_closes_the_window_at_the_strike():
+    for success_termination in (True, False):
+        env = _env(StrikeTask(), success_termination=success_termination)
+        _tip_box(env, [85.0, 0.0])
+        out = env.step(TensorDict({keys.ACTION: torch.zeros(2, 28)}, batch_size=[2]))["next"]
+        ends = [success_termination, False]
+        assert out[keys.DONE].squeeze(-1).tolist() == ends
+        assert out[keys.SUCCESS_VALID].squeeze(-1).tolist() == ends and out[keys.SUCCESS].squeeze(-1).tolist() == ends
 
 
 def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion):

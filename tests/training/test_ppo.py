@@ -1,11 +1,14 @@
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs import SerialEnv
+
+from tasktokens import keys
 
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks.tracking import REF_ACTION
 from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
-from tasktokens.training.ppo import PPOConfig, train_ppo
+from tasktokens.training.ppo import PPOConfig, _episode_stats, train_ppo
 
 
 @pytest.fixture()
@@ -176,3 +179,15 @@ def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys):
     assert "'frames': 64" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="unknown clips.*moonwalk.*available.*walk"):
         main(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"])
+
+
+def test_episode_stats_give_the_fall_share_of_the_finished_episodes():
+    flag = lambda *v: torch.tensor(v).unsqueeze(-1)  # noqa: E731
+    nxt = TensorDict({keys.DONE: flag(True, True, False, True), keys.FALLEN: flag(True, False, True, False),
+                      keys.REWARD: torch.zeros(4, 1), keys.EPISODE_REWARD: torch.ones(4, 1),
+                      keys.STEP_COUNT: torch.ones(4, 1, dtype=torch.int64),
+                      keys.SUCCESS: flag(False, False, False, False), keys.SUCCESS_VALID: flag(False, False, False, False)},
+                     batch_size=[4])
+    assert _episode_stats(TensorDict(next=nxt, batch_size=[4]))["episode_fall"] == pytest.approx(1 / 3)
+    del nxt[keys.FALLEN]  # an env without the flag: no figure rather than a wrong one
+    assert "episode_fall" not in _episode_stats(TensorDict(next=nxt, batch_size=[4]))

@@ -94,7 +94,7 @@ class Task:
         return np.zeros(self.num_envs)
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
-        """(N,) bool: task-specific termination (falls are the env's)."""
+        """(N,) bool: task-specific termination (falls are the env's, in training)."""
         return np.zeros(self.num_envs, dtype=bool)
 
     def truncated(self, ctx: StepContext) -> np.ndarray:

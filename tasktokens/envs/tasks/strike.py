@@ -97,14 +97,18 @@ class StrikeTask(Task):
         u = (ctx.bodies.lin_vel[:, 0, :2] * toward).sum(-1)
         approach = np.where(u > 0, np.exp(-4 * np.maximum(1 - u, 0) ** 2), 0.0)
         reward = 0.6 * np.maximum(1 - self.up_cos, 0) + 0.4 * approach
-        return np.where(self.up_cos < DOWN_COS, 1.0, reward)
+        return np.where(self.box_down(), 1.0, reward)
+
+    def box_down(self) -> np.ndarray:
+        """(N,) bool: the box's up axis is more than ~78 degrees from vertical, as of this step's reward()."""
+        return self.up_cos < DOWN_COS
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
         ends = self.env.fallen()[:, 0] | (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)
-        return ends | (self.up_cos < DOWN_COS) if self.env.success_termination else ends
+        return ends | self.box_down() if self.env.success_termination else ends
 
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return ended & (self.up_cos < DOWN_COS), ended
+        return ended & self.box_down(), ended
 
     def observe(self, ctx: StepContext) -> dict:
         box_pos, box_rot = self.box_position(), self._box_rot
