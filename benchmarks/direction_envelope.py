@@ -10,6 +10,9 @@ direction stays within +-20% of the target at every 30 Hz step (SPEC section 4).
 2. The evaluation's windows (`evaluate_task`, 300-step episodes) split by the target speed they
    were measured on, for each policy: the reference runs' Task Tokens and PPO-from-scratch
    checkpoints and the J.C.-only baseline by default.
+3. The frozen BFM's speed response: J.C.-only asked to walk straight ahead (the target direction
+   set to each env's heading at the start) at one speed for all envs, and the speed it makes
+   along it, from the grace period to the segment's end, in the envs that never fell.
 
     python benchmarks/direction_envelope.py --results benchmarks/RESULTS.md
 """
@@ -22,15 +25,18 @@ import time
 import numpy as np
 import torch
 
+from tasktokens import keys
 from tasktokens.bench import write_results
 from tasktokens.envs.motion import MotionLibrary
-from tasktokens.envs.tasks.direction import SPEED_RANGE, SPEED_TOLERANCE
+from tasktokens.envs.observations import heading
+from tasktokens.envs.tasks.direction import GRACE_STEPS, SEGMENT_STEPS, SPEED_RANGE, SPEED_TOLERANCE
 from tasktokens.training.task_eval import evaluate_task
 from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
 STRAIGHT_GAITS = ("walk", "walk_forward", "run")
 SPEED_BINS = ((0.0, 0.0), (SPEED_RANGE[0], 2.0), (2.0, 3.0), (3.0, SPEED_RANGE[1]))  # m/s; (0, 0): stop
 REFERENCE = "reference_runs/direction"
+ASKED_SPEEDS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)  # m/s
 
 
 def step_speeds(motion: MotionLibrary, clip: str) -> np.ndarray:
@@ -65,6 +71,32 @@ def speed_bin_rates(result: dict) -> list[str]:
     return cells + [f"{result['success_rate']:.1%} ({int(result['windows'])})"]
 
 
+def speed_response(bfm: str | None, num_envs: int, seed: int) -> list[str]:
+    """Table 3: per asked speed, the median and quartiles over the envs that never fell of their
+    mean speed along the target from GRACE_STEPS to SEGMENT_STEPS, and how many never fell."""
+    actor, task_name, method, priors = load_eval_policy(None, "direction", bfm)
+    rows = ["| asked | speed made (median, quartiles) | envs that never fell |", "|---|---|---|"]
+    for asked in ASKED_SPEEDS:
+        env = make_eval_env(task_name, method, priors, num_envs, seed)
+        base, td = env.base_env, env.reset()
+        task, yaw = base.task, heading(base.sim.body_arrays().rot)
+        task.angle[:], task.speed[:] = yaw, asked
+        task.direction[:] = np.stack((np.cos(yaw), np.sin(yaw)), -1)  # the first step's prior is of the drawn goal
+        up, along = np.ones(num_envs, dtype=bool), []
+        for step in range(SEGMENT_STEPS - 1):
+            before = base.sim.body_arrays().pos[:, 0, :2].copy()
+            with torch.no_grad():
+                data, td = env.step_and_maybe_reset(actor(td))
+            up &= ~data["next", keys.FALLEN].squeeze(-1).numpy()
+            if step >= GRACE_STEPS:
+                along.append(((base.sim.body_arrays().pos[:, 0, :2] - before) * task.direction).sum(-1) / base.control_dt)
+        made = np.mean(along, axis=0)[up]
+        q1, median, q3 = np.percentile(made, (25, 50, 75)) if up.any() else (np.nan,) * 3
+        rows.append(f"| {asked:g} m/s | {median:.2f} m/s ({q1:.2f}-{q3:.2f}) | {up.sum()}/{num_envs} |")
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", nargs="*", default=[f"{REFERENCE}/task_tokens/checkpoint.pt",
@@ -72,6 +104,7 @@ def main() -> None:
     parser.add_argument("--no-jc", action="store_true", help="leave out the J.C.-only baseline")
     parser.add_argument("--bfm", default=f"{REFERENCE}/bfm.pt")
     parser.add_argument("--envs", type=int, default=256)
+    parser.add_argument("--response-envs", type=int, default=64, help="envs per asked speed in table 3")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0)
     parser.add_argument("--results", default=None)
@@ -91,12 +124,16 @@ def main() -> None:
         result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed), per_window=True)
         policies.append(f"| {method} | " + " | ".join(speed_bin_rates(result)) + " |")
         print(policies[-1], flush=True)
-    table = "\n".join(gaits) + "\n\nSuccess (windows) by the window's target speed:\n\n" + "\n".join(policies)
+    response = speed_response(args.bfm, args.response_envs, args.seed)
+    table = ("\n".join(gaits) + "\n\nSuccess (windows) by the window's target speed:\n\n" + "\n".join(policies)
+             + "\n\nJ.C.-only asked to walk straight ahead at one speed:\n\n" + "\n".join(response))
     print(table)
     if args.results:
         details = (f"gaits: the clips' root displacement per 30 Hz step along their mean direction; success "
                    f"+-{SPEED_TOLERANCE:.0%} at every step after the grace period. Policies: {args.envs} eval envs "
-                   f"x one 300-step episode, seed {args.seed}, BFM {args.bfm}; checkpoints {', '.join(args.checkpoint)}")
+                   f"x one 300-step episode, seed {args.seed}, BFM {args.bfm}; checkpoints {', '.join(args.checkpoint)}. "
+                   f"Speed response: {args.response_envs} eval envs per speed, the root's displacement per step "
+                   f"along the target over steps {GRACE_STEPS}-{SEGMENT_STEPS - 1}")
         write_results(args.results, "direction_envelope",
                       "Direction: what the success rule asks of a gait, and success by target speed",
                       f"python benchmarks/direction_envelope.py --results {args.results}", details,
