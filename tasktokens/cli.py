@@ -376,7 +376,7 @@ def _plot(args: argparse.Namespace) -> None:
         label, _, path = item.rpartition("=")
         return label or Path(path).name, path
 
-    runs = dict(labelled(item) for item in args.runs)
+    runs = {label: path.split(",") for label, path in map(labelled, args.runs)}  # a label's seeds: DIR,DIR
     baselines = {label: json.loads(Path(path).read_text())["success_rate"]
                  for label, path in map(labelled, args.baseline)}
     print(f"wrote {plot_runs(runs, args.out, args.title, baselines)}")
@@ -476,7 +476,8 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
         p.set_defaults(func={"eval": _eval, "sweep": _sweep, "render": _render}[name])
     p = sub.add_parser("plot", help="success and return vs frames of training runs, in one PNG")
-    p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR")
+    p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR; LABEL=DIR,DIR,... draws "
+                                           "the runs' (seeds') mean with a +-1 std band")
     p.add_argument("--out", default="runs/curves.png")
     p.add_argument("--title", default="")
     p.add_argument("--baseline", action="append", default=[], metavar="LABEL=EVAL_JSON",

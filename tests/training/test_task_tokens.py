@@ -115,6 +115,10 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     main(["plot", f"tt={root / 'run'}", "--baseline", f"J.C. only={tmp_path / 'eval.json'}",
           "--out", str(tmp_path / "curves.png")])
     assert (tmp_path / "curves.png").exists()
+    main(["plot", f"tt seeds={root / 'run'},{root / 'run'}", "--out", str(tmp_path / "seeds.png")])
+    assert (tmp_path / "seeds.png").exists()
+    with pytest.raises(SystemExit, match="no such run directory"):
+        main(["plot", f"tt={root / 'missing'}", "--out", str(tmp_path / "x.png")])
     with pytest.raises(SystemExit, match="not both"):
         main(["eval", checkpoint, "--jc", "direction"])
     with pytest.raises(SystemExit, match="CHECKPOINTs"):
