@@ -287,7 +287,7 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _policy(args: argparse.Namespace):
-    """The one policy `eval` and `render` take: a CHECKPOINT or --jc TASK."""
+    """The one policy `render` takes: a CHECKPOINT or --jc TASK."""
     if args.checkpoint and args.jc:
         raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
     if not (args.checkpoint or args.jc):
@@ -300,17 +300,38 @@ def _policy(args: argparse.Namespace):
 def _eval(args: argparse.Namespace) -> None:
     import json
 
-    from tasktokens.training.task_eval import evaluate_task
-    from tasktokens.training.task_tokens import make_eval_env
+    import numpy as np
 
-    actor, task, method, priors = _policy(args)
-    result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
-    print(f"{task} / {method}: success {result['success_rate']:.1%} over {int(result['windows'])} windows, "
-          f"return {result['episode_return']:.1f}, task error {result['task_error']:.3f}, "
-          f"fell in {result['fall_rate']:.1%} of the episodes")
+    from tasktokens.training.task_eval import evaluate_task
+    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+
+    if args.checkpoint and args.jc:
+        raise SystemExit("give CHECKPOINTs or --jc TASK, not both")
+    if not (args.checkpoint or args.jc):
+        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+    runs, kind = [], None
+    for checkpoint in args.checkpoint or [None]:
+        actor, task, method, priors = load_eval_policy(checkpoint, args.jc, args.bfm)
+        if kind not in (None, (task, method)):
+            raise SystemExit(f"evaluate one method's runs (seeds) together: {checkpoint} is {task}/{method}, "
+                             f"the first was {kind[0]}/{kind[1]}")
+        kind = (task, method)
+        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
+        print(f"{task} / {method}{f' ({checkpoint})' if len(args.checkpoint) > 1 else ''}: success "
+              f"{result['success_rate']:.1%} over {int(result['windows'])} windows, return "
+              f"{result['episode_return']:.1f}, task error {result['task_error']:.3f}, "
+              f"fell in {result['fall_rate']:.1%} of the episodes")
+        runs.append({"checkpoint": checkpoint, **result})
+    report = {"task": kind[0], "policy": kind[1]}
+    if len(runs) == 1:
+        report.update({k: v for k, v in runs[0].items() if k != "checkpoint"})
+    else:  # the mean over the runs, as the paper reports its seeds
+        rates = np.array([r["success_rate"] for r in runs])
+        report.update(success_rate=float(rates.mean()), success_rate_std=float(rates.std()), runs=runs)
+        print(f"{kind[0]} / {kind[1]}, {len(runs)} runs: success {rates.mean():.1%} +- {rates.std():.1%} (std)")
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"task": task, "policy": method, **result}, f, indent=1)
+            json.dump(report, f, indent=1)
         print(f"wrote {args.out}")
 
 
@@ -458,6 +479,10 @@ def main(argv: list[str] | None = None) -> None:
         if name == "sweep":
             p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints: one line each")
             p.add_argument("--jc", default=None, metavar="TASK", help="also: the J.C.-only baseline on TASK")
+        elif name == "eval":
+            p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints; several (one method's "
+                                                         "seeds) also give their mean and std")
+            p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
         else:
             p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
             p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")

@@ -106,6 +106,10 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     checkpoint = str(root / "run" / "checkpoint.pt")
     main(["eval", checkpoint, "--envs", "2", "--out", str(tmp_path / "eval.json")])
     assert json.loads((tmp_path / "eval.json").read_text())["windows"] == 4  # 300 steps: two windows per env
+    main(["eval", checkpoint, checkpoint, "--envs", "2", "--out", str(tmp_path / "seeds.json")])
+    seeds = json.loads((tmp_path / "seeds.json").read_text())
+    assert len(seeds["runs"]) == 2 and seeds["success_rate_std"] == 0.0  # the same run twice
+    assert seeds["success_rate"] == seeds["runs"][0]["success_rate"]
     main(["sweep", checkpoint, "--jc", "direction", "--bfm", str(root / "bfm.pt"), "--envs", "2",
           "--friction", "0.4,1.0", "--gravity", "1.5", "--out", str(tmp_path / "sweep")])
     results = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
