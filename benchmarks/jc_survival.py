@@ -6,9 +6,11 @@ steps. Rows vary the Gaussian noise added to the BFM's action mean (the explorat
 actor through the BFM samples with) and the walking prior's turn rate (`priors.TURN_RATE`; 100
 rad/s is the instant turn of a straight-line prior). It is why `TaskTokensConfig.bfm_log_std`
 and `TURN_RATE` have their values: an actor that falls within seconds gives PPO little to learn
-from.
+from. Several `--bfm` checkpoints give a column pair each (e.g. one distilled with rollout noise,
+`tasktokens pretrain-distill --rollout-log-std`, beside the shipped one).
 
     python benchmarks/jc_survival.py --results benchmarks/RESULTS.md
+    python benchmarks/jc_survival.py --bfm shipped --bfm runs/distill_noise/student.pt
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from tasktokens import keys
 from tasktokens.bench import write_results
 from tasktokens.envs import make_env
 from tasktokens.envs import priors
-from tasktokens.modules.bfm import bfm_inputs, load_bfm
+from tasktokens.modules.bfm import bfm_inputs, content_hash, load_bfm
 
 NOISE = (None, -5.0, -4.0, -3.5, -2.9)  # log-std of the action noise; None: the mean action
 
@@ -52,7 +54,8 @@ def survival(bfm, num_envs: int, steps: int, log_std: float | None, turn_rate: f
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bfm", default=None, help="BFM checkpoint (default: the shipped one)")
+    parser.add_argument("--bfm", action="append", default=None,
+                        help="BFM checkpoint, repeatable ('shipped' or none given: the shipped one)")
     parser.add_argument("--envs", type=int, default=96)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--threads", type=int, default=0)
@@ -61,13 +64,15 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
-    bfm = load_bfm(args.bfm)
+    names = args.bfm or ["shipped"]
+    bfms = [load_bfm(None if name == "shipped" else name) for name in names]
     rates = (priors.TURN_RATE, 100.0)
-    lines = ["| action noise (log-std) | " + " | ".join(f"turn rate {r:g} rad/s" for r in rates) + " |",
-             "|---|" + "---|" * len(rates)]
+    columns = [(name, bfm, rate) for name, bfm in zip(names, bfms) for rate in rates]
+    heads = [f"turn rate {rate:g} rad/s" + (f", {name}" if len(bfms) > 1 else "") for name, _, rate in columns]
+    lines = ["| action noise (log-std) | " + " | ".join(heads) + " |", "|---|" + "---|" * len(columns)]
     for log_std in NOISE:
         cells = []
-        for rate in rates:
+        for _, bfm, rate in columns:
             up, life = survival(bfm, args.envs, args.steps, log_std, rate)
             cells.append(f"{up}/{args.envs} up, {life:.0f} steps")
         label = "none (mean action)" if log_std is None else f"{log_std:g} (sigma {np.exp(log_std):.3f})"
@@ -75,11 +80,13 @@ def main() -> None:
         print(lines[-1], flush=True)
     print("\n".join(lines))
     if args.results:
+        described = ", ".join(f"{name} ({content_hash(bfm)[:8]})" for name, bfm in zip(names, bfms))
         details = (f"J.C.-only on Direction's training env, {args.envs} envs x {args.steps} steps, seed 0: envs "
                    f"never terminated (fall), and mean steps to the first termination (survivors count "
-                   f"{args.steps}); BFM {args.bfm or 'shipped'}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")
+                   f"{args.steps}); BFM {described}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")
+        flags = "".join(f" --bfm {name}" for name in args.bfm or [])
         write_results(args.results, "jc_survival", "The frozen BFM under its J.C. prior: action noise and turn rate",
-                      f"python benchmarks/jc_survival.py --results {args.results}", details,
+                      f"python benchmarks/jc_survival.py{flags} --results {args.results}", details,
                       time.perf_counter() - start, "\n".join(lines))
 
 

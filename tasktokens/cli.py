@@ -164,7 +164,8 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
-                           expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames)
+                           expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
+                           rollout_log_std=args.rollout_log_std)
     result = distill(env, expert, student, config, args.run_dir,
                      resume=_resume(args, args.run_dir, "distill_state.pt"))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
@@ -445,6 +446,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="frames over which the expert's action is executed with a share falling from 1 to 0")
     p.add_argument("--lr-decay-frames", type=int, default=0,
                    help="anneal the learning rate linearly to 0 over the last this many of --frames (0: constant)")
+    p.add_argument("--rollout-log-std", type=float, default=None,
+                   help="execute the student's action plus Gaussian noise of this log-std (default: its mean)")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=int, default=0)

@@ -1,6 +1,6 @@
 """Stage 2 of BFM pretraining: online distillation (DAgger) of the tracking expert into the BFM.
 
-Each iteration the student drives the tracking envs with its own mean action from randomly masked
+Each iteration the student drives the tracking envs with its own action from randomly masked
 prior tokens, the frozen expert labels every visited state with its action mean, and the student is
 trained on the batch by MSE to the labels plus the ramped KL (objectives/distillation.py).
 During a short warm-up (`expert_warmup_frames`) each env executes the expert's action instead with a
@@ -8,14 +8,18 @@ probability falling linearly from 1 to 0 (DAgger's beta mixture): an untrained s
 a few steps, so without it the first batches hold little but falls, which costs CPU hours.
 `lr_decay_frames` anneals the learning rate linearly to 0 over the run's last frames: at a constant
 rate, DAgger's checkpoints swing by a few clips from one to the next, and the annealed end settles
-them. Normalisers move between iterations only, as in training/ppo.py. Resumable: the student (a BFM
-checkpoint), the optimiser state and the env's (the tracking curriculum) are written atomically
-every few minutes and at the end.
+them. `rollout_log_std` adds Gaussian noise of that log-std to the executed action: rolled out by
+its mean alone, the student never visits (and the expert never labels) the states that the
+exploration noise of PPO through the frozen BFM leads to, and it falls there
+(benchmarks/jc_survival.py). Normalisers move between iterations only, as in training/ppo.py.
+Resumable: the student (a BFM checkpoint), the optimiser state and the env's (the tracking
+curriculum) are written atomically every few minutes and at the end.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,6 +47,7 @@ class DistillConfig:
     kl_ramp_frames: int = 2_000_000
     expert_warmup_frames: int = 300_000
     lr_decay_frames: int = 0
+    rollout_log_std: float | None = None
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
@@ -50,6 +55,8 @@ class DistillConfig:
     def __post_init__(self) -> None:
         require_at_least(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
         require_at_least(self, ("expert_warmup_frames", "lr_decay_frames"), 0)
+        if self.rollout_log_std is not None and not math.isfinite(self.rollout_log_std):
+            raise ValueError(f"rollout_log_std must be finite or None, got {self.rollout_log_std}")
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""
@@ -62,6 +69,20 @@ class DistillConfig:
         if self.lr_decay_frames == 0:
             return self.lr
         return self.lr * min(1.0, max(0.0, (self.total_frames - frames) / self.lr_decay_frames))
+
+
+def rollout_action(student_action: torch.Tensor, label: torch.Tensor, config: DistillConfig, frames: int,
+                   generator: torch.Generator) -> torch.Tensor:
+    """The action an env executes: the student's mean, or the expert's label with the warm-up's
+    share, plus the rollout noise; clamped to the action box."""
+    action = student_action
+    share = config.expert_share(frames)
+    if share > 0:
+        steered = torch.rand(len(action), 1, generator=generator) < share
+        action = torch.where(steered, label, action)
+    if config.rollout_log_std is not None:
+        action = action + math.exp(config.rollout_log_std) * torch.randn(action.shape, generator=generator)
+    return action.clamp(-1.0, 1.0)
 
 
 def _future(td: TensorDictBase) -> torch.Tensor:
@@ -130,11 +151,7 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                     inputs = bfm_inputs(masker(td.clone(), episode_start))
                     with torch.no_grad():
                         label = expert(td.clone()).get("loc")
-                        action = student(**inputs)
-                        if share > 0:
-                            steered = torch.rand(n, 1, generator=generator) < share
-                            action = torch.where(steered, label, action)
-                        action = action.clamp(-1.0, 1.0)
+                        action = rollout_action(student(**inputs), label, config, frames, generator)
                     records.append(TensorDict({**inputs,
                                                "future": _future(td), "label": label}, batch_size=[n]))
                     out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))

@@ -5,7 +5,7 @@ from tasktokens.envs import make_env
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, load_bfm
 from tasktokens.modules.expert import make_tracking_expert
 from tasktokens.objectives.distillation import kl_coefficient, kl_residual
-from tasktokens.training.distill import DistillConfig, distill
+from tasktokens.training.distill import DistillConfig, distill, rollout_action
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
                  posterior_hidden=(32,), decoder_hidden=(32,))
@@ -50,6 +50,19 @@ def test_expert_warmup_share_falls_linearly_to_zero():
     assert DistillConfig(expert_warmup_frames=0).expert_share(0) == 0.0
     with pytest.raises(ValueError, match="expert_warmup_frames"):
         DistillConfig(expert_warmup_frames=-1)
+
+
+def test_rollout_action_mixes_the_expert_in_then_adds_the_rollout_noise():
+    student, label = torch.zeros(20_000, 4), torch.full((20_000, 4), 0.5)
+    generator = torch.Generator().manual_seed(0)
+    warm = DistillConfig(expert_warmup_frames=1000)
+    assert torch.equal(rollout_action(student, label, warm, 1000, generator), student)  # the mean, past warm-up
+    assert rollout_action(student, label, warm, 500, generator)[:, 0].mean() == pytest.approx(0.25, abs=0.01)
+    noisy = rollout_action(student, label, DistillConfig(rollout_log_std=-2.0), 10**9, generator)
+    assert noisy.mean().abs() < 0.01 and noisy.std() == pytest.approx(torch.tensor(-2.0).exp().item(), rel=0.02)
+    assert rollout_action(student + 0.99, label, DistillConfig(rollout_log_std=0.0), 10**9, generator).max() == 1.0
+    with pytest.raises(ValueError, match="rollout_log_std"):
+        DistillConfig(rollout_log_std=float("nan"))
 
 
 def test_lr_is_constant_then_falls_linearly_to_zero_at_the_end():
