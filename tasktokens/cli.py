@@ -236,17 +236,25 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
-def _log_std(text: str) -> float | None:
-    """argparse type of --bfm-log-std: a finite number, or "bfm" (None: the BFM's own sigma)."""
-    if text == "bfm":
-        return None
+def _finite_log_std(text: str) -> float:
+    """argparse type of a log-std flag: a finite number."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite log-std or 'bfm', got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite log-std, got {text!r}")
     return value
+
+
+def _log_std(text: str) -> float | None:
+    """argparse type of --bfm-log-std: a finite number, or "bfm" (None: the BFM's own sigma)."""
+    if text == "bfm":
+        return None
+    try:
+        return _finite_log_std(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a finite log-std or 'bfm', got {text!r}") from None
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -446,7 +454,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="frames over which the expert's action is executed with a share falling from 1 to 0")
     p.add_argument("--lr-decay-frames", type=int, default=0,
                    help="anneal the learning rate linearly to 0 over the last this many of --frames (0: constant)")
-    p.add_argument("--rollout-log-std", type=float, default=None,
+    p.add_argument("--rollout-log-std", type=_finite_log_std, default=None,
                    help="execute the student's action plus Gaussian noise of this log-std (default: its mean)")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)

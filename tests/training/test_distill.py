@@ -101,3 +101,11 @@ def test_cli_specialist_needs_a_known_clip(tmp_path):
     with pytest.raises(SystemExit, match="--specialist takes CLIP=CHECKPOINT"):
         main(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
               "--run-dir", str(tmp_path)])
+
+
+def test_cli_rollout_log_std_must_be_finite(tmp_path, capsys):
+    from tasktokens.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["pretrain-distill", "--rollout-log-std", "nan", "--run-dir", str(tmp_path)])
+    assert "expected a finite log-std, got 'nan'" in capsys.readouterr().err
