@@ -21,35 +21,12 @@ import time
 import numpy as np
 import torch
 
-from tasktokens import keys
 from tasktokens.bench import write_results
-from tasktokens.envs import make_env
 from tasktokens.envs import priors
-from tasktokens.modules.bfm import bfm_inputs, content_hash, load_bfm
+from tasktokens.modules.bfm import content_hash, load_bfm
+from tasktokens.training.controllability import survival
 
 NOISE = (None, -5.0, -4.0, -3.5, -2.9)  # log-std of the action noise; None: the mean action
-
-
-def survival(bfm, num_envs: int, steps: int, log_std: float | None, turn_rate: float, seed: int = 0) -> tuple[int, float]:
-    """(envs never terminated, mean steps before the first termination) over `steps` steps."""
-    default_rate, priors.TURN_RATE = priors.TURN_RATE, turn_rate
-    try:
-        generator = torch.Generator().manual_seed(seed)
-        env = make_env("direction", num_envs, seed=seed, priors="jc", max_episode_steps=steps + 1)
-        td = env.reset()
-        alive, life = np.ones(num_envs, dtype=bool), np.zeros(num_envs)
-        for _ in range(steps):
-            with torch.no_grad():
-                action = bfm(**bfm_inputs(td))
-            if log_std is not None:
-                action = action + np.exp(log_std) * torch.randn(action.shape, generator=generator)
-            td["action"] = action.clamp(-1.0, 1.0)
-            out, td = env.step_and_maybe_reset(td)
-            alive &= ~out["next", keys.DONE].squeeze(-1).numpy()
-            life += alive
-        return int(alive.sum()), float(life.mean())
-    finally:
-        priors.TURN_RATE = default_rate
 
 
 def main() -> None:

@@ -1,25 +1,125 @@
-"""Checkpoint files written so that a killed run never leaves a half-written one."""
+"""Checkpoint files: written so that a killed run never leaves a half-written one, read without
+running code, and one trainer per run directory."""
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import os
+import pickle
+import tempfile
+import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import torch
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read: the message names the file and what is wrong."""
+
+
+class RunDirInUse(RuntimeError):
+    """Another live trainer holds the run directory."""
+
+
 def atomic_save(record: dict, path: str | Path) -> None:
-    """torch.save to a temporary file beside `path`, flushed to disk, then renamed over `path`."""
+    """torch.save to a temporary file of its own beside `path`, flushed to disk, then renamed over
+    `path`. A save that fails (a full disk) removes its temporary file and leaves `path` as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save(record, f)
-        f.flush()
-        os.fsync(f.fileno())
-    tmp.replace(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(record, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.errno == errno.ENOSPC:
+            raise OSError(errno.ENOSPC, f"no space left on the device to write {path} "
+                                        "(the previous checkpoint is kept)") from None
+        if isinstance(e, RuntimeError) and "unexpected pos" in str(e):  # torch's word for a full disk
+            raise OSError(errno.ENOSPC, f"could not write {path}: the disk is full "
+                                        "(the previous checkpoint is kept)") from None
+        raise
+
+
+# What a checkpoint may hold beyond torch's defaults: plain numpy arrays (a task's curriculum).
+_NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype, type(np.dtype(np.float64)),
+                 type(np.dtype(np.int64)), type(np.dtype(np.bool_))]
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """A checkpoint's record, read with torch's weights_only loader: tensors, numbers, strings,
+    containers and plain numpy arrays only, so that a file from someone else cannot run code when
+    it is opened. Every unreadable file is refused with a CheckpointError that names it and the
+    problem."""
+    path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"{path} is a directory, not a checkpoint file")
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{path} is empty (0 bytes): not a checkpoint")
+    try:
+        with torch.serialization.safe_globals(_NUMPY_ARRAYS):
+            record = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "GLOBAL" in str(e):  # torch's weights_only loader met a class or function to call
+            raise CheckpointError(f"{path} holds Python objects that could run code when loaded; refused "
+                                  "(checkpoints of tasktokens hold only tensors and plain data)") from None
+        raise CheckpointError(f"{path} is not a torch checkpoint (corrupt or another kind of file)") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, IndexError) as e:
+        reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise CheckpointError(f"{path} is corrupt or truncated ({reason[:120]})") from None
+    if not isinstance(record, dict):
+        raise CheckpointError(f"{path} holds a {type(record).__name__}, not a checkpoint record")
+    return record
+
+
+def check_run_dir(run_dir: str | Path) -> Path:
+    """Create `run_dir` if needed; refuse, naming it, a path that is a file or a directory that
+    cannot be written (before anything is built or trained)."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise NotADirectoryError(f"run directory {run_dir} is a file, not a directory")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PermissionError(f"cannot create run directory {run_dir}: {e.strerror}") from None
+    if not os.access(run_dir, os.W_OK):
+        raise PermissionError(f"run directory {run_dir} is not writable")
+    return run_dir
+
+
+@contextmanager
+def run_dir_lock(run_dir: str | Path) -> Iterator[None]:
+    """Hold `run_dir` for one trainer: a second one on the same directory is refused with a line
+    that names the holder's pid. The lock (an flock on run_dir/.lock) goes with the process, so a
+    killed trainer leaves none behind; the temporary files of a save it was killed in are removed."""
+    run_dir = check_run_dir(run_dir)
+    handle = open(run_dir / ".lock", "a+")
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise RunDirInUse(f"run directory {run_dir} is in use by another trainer (pid {holder}); "
+                               "wait for it or use another --run-dir") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        for stale in run_dir.glob(".*.tmp"):  # left by a save that was killed; nobody else writes here
+            stale.unlink(missing_ok=True)
+        yield
+    finally:
+        handle.close()
 
 
 def env_state_dict(env) -> dict:

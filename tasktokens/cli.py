@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
+import os
 import sys
 import time
+from pathlib import Path
+
+from tasktokens.names import METHODS, TRAINABLE_TASKS
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -50,7 +55,9 @@ def _bench(args: argparse.Namespace) -> None:
     from tasktokens import bench
 
     if args.rounds < 1 or args.seconds <= 0:
-        raise SystemExit("--rounds must be >= 1 and --seconds > 0")
+        raise ValueError("--rounds must be >= 1 and --seconds > 0")
+    if not args.no_gym and not args.tasks:
+        _require("gymnasium", "bench", "--no-gym leaves out the torchrl GymEnv baseline")
     if args.tasks:
         return _bench_tasks(args)
     start = time.perf_counter()
@@ -107,19 +114,26 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
     _stop_on_sigterm()
+    from tasktokens.checkpoints import load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
     from tasktokens.training.ppo import PPOConfig, train_ppo
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips))
+    env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
     hidden = tuple(args.hidden)
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
+    resume = _resume(args, args.run_dir)
+    if args.init and not (resume and (Path(args.run_dir) / "checkpoint.pt").exists()):
+        record = load_checkpoint(args.init)
+        actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
+        critic.load_state_dict(record["critic"])
+        print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there)")
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
                        minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
-    result = train_ppo(env, actor, critic, config, args.run_dir, resume=_resume(args, args.run_dir))
+    result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -151,21 +165,23 @@ def _labeller(env, expert_path: str, specialists: list[str], hidden: tuple[int, 
 def _pretrain_distill(args: argparse.Namespace) -> None:
     import torch
 
-    from tasktokens.envs import make_env
+    from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
     from tasktokens.training.distill import DistillConfig, distill
 
     _stop_on_sigterm()
     if args.threads:
         torch.set_num_threads(args.threads)
-    env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text")
+    env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text", motion=MotionLibrary(path=args.motion))
     expert = _labeller(env, args.expert, args.specialist, tuple(args.expert_hidden))
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
-                           rollout_log_std=args.rollout_log_std)
+                           rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
+                           noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
+                           kl_free_nats=args.kl_free_nats)
     result = distill(env, expert, student, config, args.run_dir,
                      resume=_resume(args, args.run_dir, "distill_state.pt"))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
@@ -180,7 +196,7 @@ def _trained_bfm(checkpoint: str, bfm_path: str | None):
     actor, meta = load_policy(checkpoint, bfm_path)
     bfm = next((m for m in actor.modules() if isinstance(m, BehaviorFoundationModel)), None)
     if bfm is None:
-        raise SystemExit(f"{checkpoint} is a {meta['method']} checkpoint: its policy has no BFM to track with; "
+        raise ValueError(f"{checkpoint} is a {meta['method']} checkpoint: its policy has no BFM to track with; "
                          "evaluate it with `tasktokens eval`")
     state = "fine-tuned" if meta["method"] == "finetune" else "frozen, unchanged by training"
     return bfm, f"the BFM of a {meta['task']}/{meta['method']} run at {meta['frames']:,} frames ({state})"
@@ -189,20 +205,17 @@ def _trained_bfm(checkpoint: str, bfm_path: str | None):
 def _eval_tracking(args: argparse.Namespace) -> None:
     import json
 
-    import torch
-
+    from tasktokens.checkpoints import load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import content_hash
     from tasktokens.training import evaluate as ev
 
     steps = ev.MAX_STEPS if args.steps is None else args.steps
-    if steps < 1:
-        raise SystemExit(f"--steps must be >= 1, got {steps}")
-    record = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
-    motion = MotionLibrary()
+    record = load_checkpoint(args.checkpoint)
+    motion = MotionLibrary(path=args.motion)
     task_checkpoint = isinstance(record, dict) and bool((record.get("metadata") or {}).get("task"))
     if args.bfm is not None and not task_checkpoint:
-        raise SystemExit("--bfm is for a task checkpoint (of `tasktokens train`)")
+        raise ValueError("--bfm is for a task checkpoint (of `tasktokens train`)")
     if not task_checkpoint and isinstance(record, dict) and "actor" in record:
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
@@ -247,6 +260,24 @@ def _finite_log_std(text: str) -> float:
     return value
 
 
+def _count(minimum: int):
+    """argparse type of a count flag: an integer >= minimum (1 for sizes; 0 where 0 has a meaning
+    that the flag's help states)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+POSITIVE, NON_NEGATIVE = _count(1), _count(0)
+
+
 def _log_std(text: str) -> float | None:
     """argparse type of --bfm-log-std: a finite number, or "bfm" (None: the BFM's own sigma)."""
     if text == "bfm":
@@ -268,15 +299,15 @@ def _train(args: argparse.Namespace) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
-    if args.envs:
+    if args.envs is not None:
         batch = args.envs * 32
         config = replace(config, num_envs=args.envs, ppo=replace(config.ppo, frames_per_batch=batch,
                                                                  minibatch=min(config.ppo.minibatch, batch)))
-    if args.frames:
+    if args.frames is not None:
         config = replace(config, ppo=replace(config.ppo, total_frames=args.frames))
-    if args.eval_envs:
+    if args.eval_envs is not None:
         config = replace(config, eval_envs=args.eval_envs)
-    if args.eval_every:
+    if args.eval_every is not None:
         config = replace(config, ppo=replace(config.ppo, eval_every_frames=args.eval_every))
     if args.lr is not None:
         config = replace(config, ppo=replace(config.ppo, lr=args.lr))
@@ -288,7 +319,9 @@ def _train(args: argparse.Namespace) -> None:
     run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
                         resume=_resume(args, run_dir), wandb=args.wandb)
-    print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+    if result.get("already_complete"):
+        print(f"{run_dir} is already complete at {result['frames']:,} frames (--restart trains it again, "
+              "a larger --frames continues it)")
     if "eval_success_rate" in result:
         print(f"{args.task} / {args.method} after {result['frames']:,} frames: eval success "
               f"{result['eval_success_rate']:.1%} over {result['eval_windows']:.0f} windows (300-step episodes)")
@@ -298,9 +331,9 @@ def _train(args: argparse.Namespace) -> None:
 def _policy(args: argparse.Namespace):
     """The one policy `render` takes: a CHECKPOINT or --jc TASK."""
     if args.checkpoint and args.jc:
-        raise SystemExit("give a CHECKPOINT or --jc TASK, not both")
+        raise ValueError("give a CHECKPOINT or --jc TASK, not both")
     if not (args.checkpoint or args.jc):
-        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+        raise ValueError("give a CHECKPOINT (of tasktokens train) or --jc TASK")
     from tasktokens.training.task_tokens import load_eval_policy
 
     return load_eval_policy(args.checkpoint, args.jc, args.bfm)
@@ -315,14 +348,14 @@ def _eval(args: argparse.Namespace) -> None:
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
     if args.checkpoint and args.jc:
-        raise SystemExit("give CHECKPOINTs or --jc TASK, not both")
+        raise ValueError("give CHECKPOINTs or --jc TASK, not both")
     if not (args.checkpoint or args.jc):
-        raise SystemExit("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+        raise ValueError("give a CHECKPOINT (of tasktokens train) or --jc TASK")
     runs, kind = [], None
     for checkpoint in args.checkpoint or [None]:
         actor, task, method, priors = load_eval_policy(checkpoint, args.jc, args.bfm)
         if kind not in (None, (task, method)):
-            raise SystemExit(f"evaluate one method's runs (seeds) together: {checkpoint} is {task}/{method}, "
+            raise ValueError(f"evaluate one method's runs (seeds) together: {checkpoint} is {task}/{method}, "
                              f"the first was {kind[0]}/{kind[1]}")
         kind = (task, method)
         result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
@@ -344,11 +377,28 @@ def _eval(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
-def _floats(text: str) -> tuple[float, ...]:
+def _factors(text: str) -> tuple[float, ...]:
+    """argparse type of a sweep axis: comma-separated positive, finite scale factors (checked when
+    the command line is read, before any evaluation)."""
     try:
-        return tuple(float(v) for v in text.split(",") if v)
+        values = tuple(float(v) for v in text.split(",") if v)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    bad = [v for v in values if not (math.isfinite(v) and v > 0)]
+    if not values or bad:
+        raise argparse.ArgumentTypeError(f"scale factors must be positive and finite, got {text!r}")
+    return values
+
+
+def _writable(path: str | None) -> None:
+    """Refuse, before any work, an output path whose folder cannot be written."""
+    if path is None:
+        return
+    folder = Path(path).parent if Path(path).suffix else Path(path)
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise PermissionError(f"cannot write {path}: {folder} is not a writable directory")
 
 
 def _sweep(args: argparse.Namespace) -> None:
@@ -357,13 +407,13 @@ def _sweep(args: argparse.Namespace) -> None:
 
     sources = [(c, None) for c in args.checkpoint] + ([(None, args.jc)] if args.jc else [])
     if not sources:
-        raise SystemExit("give one or more CHECKPOINTs (of tasktokens train) and/or --jc TASK")
+        raise ValueError("give one or more CHECKPOINTs (of tasktokens train) and/or --jc TASK")
     results, tasks = {}, set()
     for checkpoint, jc in sources:
         actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
         tasks.add(task)
         if len(tasks) > 1:
-            raise SystemExit(f"a sweep compares policies of one task, got {sorted(tasks)}")
+            raise ValueError(f"a sweep compares policies of one task, got {sorted(tasks)}")
         label = f"{task}/{method}" if f"{task}/{method}" not in results else f"{task}/{method} ({checkpoint})"
         results[label] = rows = sweep(actor, lambda transforms: make_eval_env(
             task, method, priors, args.envs, args.seed, transforms=transforms), args.friction, args.gravity)
@@ -374,9 +424,17 @@ def _sweep(args: argparse.Namespace) -> None:
         print(f"wrote {path}")
 
 
-def _render(args: argparse.Namespace) -> None:
-    import os
+def _require(module: str, extra: str, alternative: str = "") -> None:
+    """Refuse, before any work, a command whose optional dependency is not installed."""
+    import importlib.util
 
+    if importlib.util.find_spec(module) is None:
+        raise ImportError(f"this needs the [{extra}] extra ({module} is not installed): "
+                          f'pip install -e ".[{extra}]"' + (f"; or {alternative}" if alternative else ""))
+
+
+def _render(args: argparse.Namespace) -> None:
+    _require("imageio_ffmpeg", "video")
     os.environ.setdefault("MUJOCO_GL", "egl")
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -412,8 +470,38 @@ def _plot(args: argparse.Namespace) -> None:
     print(f"wrote {plot_runs(runs, args.out, args.title, baselines)}")
 
 
+def _list_tasks(args: argparse.Namespace) -> None:
+    from tasktokens.envs.tasks import TASKS
+
+    for name in TRAINABLE_TASKS:
+        task = TASKS[name]
+        print(f"{name}\n  goal:    {task.goal_text}\n  success: {task.success_text}")
+
+
+def _list_prompts(args: argparse.Namespace) -> None:
+    from tasktokens.envs.text import shipped
+
+    prompts = sorted(shipped())
+    print(f"{len(prompts)} prompts ship with their embeddings (any other needs pip install -e \".[text]\"):")
+    for prompt in prompts:
+        print(f"  {prompt}")
+
+
+def _one_line(error: BaseException) -> str:
+    """An expected failure as one line: OSError's own message without its errno prefix."""
+    if isinstance(error, OSError) and error.strerror:
+        text = error.strerror + (f": {error.filename}" if error.filename else "")
+    else:
+        text = str(error)
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> None:
+    from tasktokens.checkpoints import RunDirInUse
+
+    expected = (ValueError, OSError, RunDirInUse, ImportError)  # bad input, busy or unwritable dirs, full disks
     parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("bench", help="env throughput vs raw MuJoCo and torchrl GymEnv")
     p.add_argument("--sizes", type=_sizes, default=(16, 64, 256), help="env counts, e.g. 16,64,256")
@@ -424,18 +512,25 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tasks", type=_tasks, default=(), help="instead: each task's env rate vs the plain env, "
                    "at the first of --sizes, e.g. direction,steering,reach")
     p.set_defaults(func=_bench)
+    p = sub.add_parser("tasks", help="the tasks `train` takes, with their goal and success rule")
+    p.set_defaults(func=_list_tasks)
+    p = sub.add_parser("prompts", help="the text prompts whose embeddings ship (others need the [text] extra)")
+    p.set_defaults(func=_list_prompts)
     p = sub.add_parser("pretrain-expert", help="stage 1 of BFM pretraining: the tracking expert, by PPO")
     p.add_argument("--run-dir", default="runs/expert")
-    p.add_argument("--frames", type=int, default=30_000_000)
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--horizon", type=int, default=32, help="steps per env per rollout")
-    p.add_argument("--epochs", type=int, default=4)
-    p.add_argument("--minibatch", type=int, default=512)
+    p.add_argument("--frames", type=POSITIVE, default=30_000_000)
+    p.add_argument("--envs", type=POSITIVE, default=64)
+    p.add_argument("--horizon", type=POSITIVE, default=32, help="steps per env per rollout")
+    p.add_argument("--epochs", type=POSITIVE, default=4)
+    p.add_argument("--minibatch", type=POSITIVE, default=512)
     p.add_argument("--hidden", type=int, nargs="+", default=[512, 256])
     p.add_argument("--clips", nargs="+", default=None, help="train on these clips (and their mirrors) only")
+    p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set; "
+                   "tasktokens/data/motions_v2 is set v2)")
+    p.add_argument("--init", default=None, help="warm start: a stage-1 checkpoint whose weights start a new run")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
-    p.add_argument("--threads", type=int, default=0, help="torch and physics threads (0: torch's default)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch and physics threads (0: torch's default)")
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_expert)
@@ -445,36 +540,45 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--specialist", action="append", default=[], metavar="CLIP=CHECKPOINT",
                    help="label CLIP and its mirror with this stage-1 checkpoint instead (repeatable)")
     p.add_argument("--run-dir", default="runs/distill")
-    p.add_argument("--frames", type=int, default=5_000_000)
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--horizon", type=int, default=32)
-    p.add_argument("--epochs", type=int, default=2)
-    p.add_argument("--minibatch", type=int, default=512)
-    p.add_argument("--expert-warmup-frames", type=int, default=300_000,
+    p.add_argument("--frames", type=POSITIVE, default=5_000_000)
+    p.add_argument("--envs", type=POSITIVE, default=64)
+    p.add_argument("--horizon", type=POSITIVE, default=32)
+    p.add_argument("--epochs", type=POSITIVE, default=2)
+    p.add_argument("--minibatch", type=POSITIVE, default=512)
+    p.add_argument("--expert-warmup-frames", type=NON_NEGATIVE, default=300_000,
                    help="frames over which the expert's action is executed with a share falling from 1 to 0")
-    p.add_argument("--lr-decay-frames", type=int, default=0,
+    p.add_argument("--lr-decay-frames", type=NON_NEGATIVE, default=0,
                    help="anneal the learning rate linearly to 0 over the last this many of --frames (0: constant)")
     p.add_argument("--rollout-log-std", type=_finite_log_std, default=None,
                    help="execute the student's action plus Gaussian noise of this log-std (default: its mean)")
+    p.add_argument("--noise-ramp-start", type=NON_NEGATIVE, default=0, help="frame at which the rollout noise starts ramping in")
+    p.add_argument("--noise-ramp-frames", type=NON_NEGATIVE, default=0,
+                   help="frames over which the rollout noise ramps from 0 to --rollout-log-std (0: all at once)")
+    p.add_argument("--rollout-latent", default="posterior", choices=["posterior", "prior"],
+                   help="the latent the student acts on in rollouts: the posterior's with a per-episode noise "
+                        "(the reference's DAgger) or z = mu_prior")
+    p.add_argument("--kl-free-nats", type=float, default=0.0,
+                   help="free bits: the KL is not penalised below this many nats (0: always)")
+    p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
-    p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_distill)
     p = sub.add_parser("train", help="train a Task Token (or a baseline) on a task")
-    p.add_argument("--task", required=True, choices=["direction", "steering", "reach", "strike", "long_jump"])
-    p.add_argument("--method", default="task_tokens", choices=["task_tokens", "finetune", "ppo"])
+    p.add_argument("--task", required=True, choices=TRAINABLE_TASKS, help="one of the paper's tasks (`tasktokens tasks` lists them)")
+    p.add_argument("--method", default="task_tokens", choices=METHODS)
     p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the shipped one)")
     p.add_argument("--priors", default="jc", choices=["none", "jc", "text", "jc+text"])
     p.add_argument("--paper", action="store_true", help="the paper's settings (1024 envs; a GPU config)")
-    p.add_argument("--envs", type=int, default=0)
-    p.add_argument("--frames", type=int, default=0)
-    p.add_argument("--run-dir", default=None)
-    p.add_argument("--threads", type=int, default=0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--eval-every", type=int, default=0, help="frames between evaluations (0: the config's)")
-    p.add_argument("--eval-envs", type=int, default=0, help="envs of the 300-step evaluation (0: the config's)")
+    p.add_argument("--envs", type=POSITIVE, default=None, help="training envs (default: the config's, 64 on CPU)")
+    p.add_argument("--frames", type=POSITIVE, default=None, help="frames to train (default: the config's, 5M on CPU)")
+    p.add_argument("--run-dir", default=None, help="default: runs/TASK_METHOD")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--seed", type=NON_NEGATIVE, default=0)
+    p.add_argument("--eval-every", type=POSITIVE, default=None, help="frames between evaluations (default: the config's)")
+    p.add_argument("--eval-envs", type=POSITIVE, default=None, help="envs of the 300-step evaluation (default: the config's)")
     p.add_argument("--lr", type=float, default=None, help="the actor's learning rate: the task encoder's, with "
                                                           "finetune also the BFM's (default: the config's, 1e-4 on CPU)")
     p.add_argument("--critic-lr", type=float, default=None, help="the critic's learning rate (default: the config's)")
@@ -501,14 +605,14 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--seed", type=int, default=0)
         if name == "render":
             p.add_argument("out", help="the .mp4 to write")
-            p.add_argument("--steps", type=int, default=300)
+            p.add_argument("--steps", type=POSITIVE, default=300)
         else:
-            p.add_argument("--envs", type=int, default=64, help="eval envs (each one 300-step episode)")
+            p.add_argument("--envs", type=POSITIVE, default=64, help="eval envs (each one 300-step episode)")
         if name == "eval":
             p.add_argument("--out", default=None, help="write the figures as JSON")
         if name == "sweep":
-            p.add_argument("--friction", type=_floats, default=(0.4, 0.6, 0.8, 1.0, 1.2))
-            p.add_argument("--gravity", type=_floats, default=(1.0, 1.25, 1.5))
+            p.add_argument("--friction", type=_factors, default=(0.4, 0.6, 0.8, 1.0, 1.2))
+            p.add_argument("--gravity", type=_factors, default=(1.0, 1.25, 1.5))
             p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
         p.set_defaults(func={"eval": _eval, "sweep": _sweep, "render": _render}[name])
     p = sub.add_parser("plot", help="success and return vs frames of training runs, in one PNG")
@@ -525,14 +629,20 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default=None, help="write the report as JSON here")
     p.add_argument("--bfm", default=None, help="for a task checkpoint: the BFM it was trained against "
                                                "(default: the one it names)")
-    p.add_argument("--steps", type=int, default=None, help="steps per clip (default 300: 10 s)")
+    p.add_argument("--steps", type=POSITIVE, default=None, help="steps per clip (default 300: 10 s)")
+    p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
     p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines (storage sizes) are not for users
     try:
+        _writable(getattr(args, "out", None))
         args.func(args)
-    except (FileNotFoundError, ValueError) as e:  # bad input: say what, not a traceback
-        raise SystemExit(f"tasktokens {args.command}: {e}") from None
+    except expected as e:
+        if args.debug:
+            raise
+        print(f"tasktokens {args.command}: {_one_line(e)}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -20,3 +20,38 @@ def _run_outside_the_repo(tmp_path_factory):
 def motion():
     """The shipped motion library, loaded once for the whole run."""
     return MotionLibrary()
+
+
+@pytest.fixture(scope="session")
+def tiny_bfm_path(tmp_path_factory):
+    """A tiny random BFM, saved as a checkpoint: what scripts and commands take as --bfm."""
+    import torch
+
+    from tasktokens.modules import BFMConfig, BehaviorFoundationModel, save_bfm
+
+    torch.manual_seed(0)
+    config = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                       posterior_hidden=(32,), decoder_hidden=(32,))
+    path = tmp_path_factory.mktemp("bfm") / "tiny_bfm.pt"
+    save_bfm(BehaviorFoundationModel(config), path)
+    return path
+
+
+@pytest.fixture
+def cli_fails(capsys):
+    """`cli_fails(argv, pattern)`: the command exits with code 2 and one stderr line matching pattern."""
+    import re
+
+    from tasktokens.cli import main
+
+    def fails(argv: list[str], pattern: str) -> str:
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2, (exit_info.value.code, err)
+        assert re.search(pattern, err), err
+        assert "Traceback" not in err
+        return err
+
+    return fails

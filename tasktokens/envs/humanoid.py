@@ -19,6 +19,7 @@ Faults never crash the env and never produce NaN observations:
 from __future__ import annotations
 
 import math
+import numbers
 
 import mujoco
 import numpy as np
@@ -44,6 +45,16 @@ from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.upright import UprightTask
 
 RESET_MODES = ("stand", "motion")
+
+
+MAX_STATE = 1e6  # |qpos| and |qvel| entries beyond it are an exploded state
+
+
+def _whole(value, name: str) -> int:
+    """A count argument as an int: any integral type (numpy's too), >= 1."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+    return int(value)
 
 
 class HumanoidEnv(EnvBase):
@@ -81,18 +92,15 @@ class HumanoidEnv(EnvBase):
                  frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
                  success_termination: bool = False, max_episode_steps: int | None = None, priors: str = "none",
                  nthread: int | None = None, seed: int | None = None, device: str | torch.device = "cpu") -> None:
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if not isinstance(frame_skip, int) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
+        num_envs, frame_skip = _whole(num_envs, "num_envs"), _whole(frame_skip, "frame_skip")
         if reset_mode not in RESET_MODES:
             raise ValueError(f"reset_mode must be one of {RESET_MODES}, got {reset_mode!r}")
         if not (math.isfinite(fall_height) and fall_height >= 0):
             raise ValueError(f"fall_height must be a finite height >= 0 m, got {fall_height!r}")
         if priors not in PRIOR_MODES:
             raise ValueError(f"priors must be one of {PRIOR_MODES}, got {priors!r}")
-        if max_episode_steps is not None and (not isinstance(max_episode_steps, int) or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps must be a positive int or None, got {max_episode_steps!r}")
+        if max_episode_steps is not None:
+            max_episode_steps = _whole(max_episode_steps, "max_episode_steps")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
         self.frame_skip = frame_skip
@@ -186,8 +194,17 @@ class HumanoidEnv(EnvBase):
     # ----------------------------------------------------------------- state
     def set_state(self, env_ids: np.ndarray | torch.Tensor, qpos: torch.Tensor | np.ndarray,
                   qvel: torch.Tensor | np.ndarray) -> None:
-        """Put envs env_ids at the given humanoid qpos (n, nq) and qvel (n, nv), world frame."""
-        self.sim.set_state(np.asarray(env_ids), np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64))
+        """Put envs env_ids at the given humanoid qpos (n, nq) and qvel (n, nv), world frame.
+
+        A non-finite or exploding value (|x| > MAX_STATE) is refused: MuJoCo would reset that
+        simulation inside the call, unseen, and the env would carry on from the default pose."""
+        qpos, qvel = np.asarray(qpos, dtype=np.float64), np.asarray(qvel, dtype=np.float64)
+        bad = ~(np.isfinite(qpos).all(axis=-1) & np.isfinite(qvel).all(axis=-1))
+        bad |= (np.abs(qpos) > MAX_STATE).any(axis=-1) | (np.abs(qvel) > MAX_STATE).any(axis=-1)
+        if bad.any():
+            raise ValueError(f"set_state: the states of envs {np.asarray(env_ids)[bad].tolist()} are non-finite or "
+                             f"exploding (|value| > {MAX_STATE:g}); refused")
+        self.sim.set_state(np.asarray(env_ids), qpos, qvel)
 
     def _context(self, action: np.ndarray | None) -> StepContext:
         bodies = self.sim.body_arrays()
@@ -251,11 +268,15 @@ class HumanoidEnv(EnvBase):
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(keys.ACTION)
+        action = tensordict.get(keys.ACTION, None)
+        if action is None:
+            raise ValueError(f"the step's TensorDict has no {keys.ACTION!r} entry")
         expected = (self.num_envs, self.model.nu)
         if tuple(action.shape) != expected:
             raise ValueError(f"action must have shape {expected} (num_envs, actuators), got {tuple(action.shape)}")
-        a = action.detach().cpu().numpy().astype(np.float64)
+        if action.is_complex():
+            raise ValueError(f"action must be real, got {action.dtype}")
+        a = action.detach().to(torch.float64).cpu().numpy()
         invalid_action = ~np.isfinite(a).all(axis=1, keepdims=True)
         if invalid_action.any():
             a[invalid_action[:, 0]] = 0.0

@@ -131,15 +131,15 @@ def convert_frames(frames: np.ndarray, joint_names: list[str]) -> np.ndarray:
     )
 
 
-def convert_all(motions_dir: Path, out_dir: Path) -> dict:
-    """Convert every clip in CLIPS; write clips.npz and clips.json into out_dir."""
+def convert_all(motions_dir: Path, out_dir: Path, clips: dict[str, str] = CLIPS) -> dict:
+    """Convert `clips` (our name -> source file); write clips.npz and clips.json into out_dir."""
     from tasktokens.assets.humanoid import humanoid_model
     import mujoco
 
     model = humanoid_model()
     joint_names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(1, model.njnt)]
     arrays, meta = {}, {}
-    for name, rel in CLIPS.items():
+    for name, rel in clips.items():
         src = json.loads((motions_dir / rel).read_text())
         frames = np.asarray(src["Frames"], dtype=np.float64)
         qpos = convert_frames(frames, joint_names)
@@ -159,7 +159,7 @@ def convert_all(motions_dir: Path, out_dir: Path) -> dict:
     return meta
 
 
-def _pybullet_motions_dir() -> Path:
+def pybullet_motions_dir() -> Path:
     try:
         import pybullet_data
     except ImportError as e:  # pragma: no cover - maintainer tool
@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).parents[1] / "data" / "motions")
     parser.add_argument("--motions", type=Path, default=None, help="DeepMimic motions folder")
     args = parser.parse_args(argv)
-    meta = convert_all(args.motions or _pybullet_motions_dir(), args.out)
+    meta = convert_all(args.motions or pybullet_motions_dir(), args.out)
     for name, m in meta.items():
         print(f"{name:14s} {m['frames']:4d} frames at 30 Hz  loop={m['loop']}")
 

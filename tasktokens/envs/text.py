@@ -63,9 +63,10 @@ def embed(prompts: list[str]) -> torch.Tensor:
 
 
 def write_shipped() -> None:
-    """Embed the fixed prompts and every clip label; write data/text/embeddings.npz."""
-    labels = json.loads((_data_dir() / "motions" / "labels.json").read_text())
-    clip_texts = {t for texts in labels.values() for t in texts}
+    """Embed the fixed prompts and every clip label of every shipped motion set; write
+    data/text/embeddings.npz."""
+    clip_texts = {t for folder in sorted(_data_dir().glob("motions*"))
+                  for texts in json.loads((folder / "labels.json").read_text()).values() for t in texts}
     prompts = sorted(set(FIXED_PROMPTS) | clip_texts | {swap_sides(t) for t in clip_texts})
     vectors = _encoder().encode(prompts, normalize_embeddings=True).astype(np.float32)
     out = _data_dir() / "text" / "embeddings.npz"

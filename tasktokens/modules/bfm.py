@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from tasktokens.checkpoints import atomic_save
+from tasktokens.checkpoints import atomic_save, load_checkpoint
 from tasktokens import keys
 from tasktokens.envs.priors import (
     ENTRIES,
@@ -224,11 +224,8 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
         raise FileNotFoundError(f"no BFM checkpoint at {path}" + (
             " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain-expert, then "
             "tasktokens pretrain-distill, and pass its student.pt)" if path == default_bfm_path() else ""))
-    try:
-        record = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise ValueError(f"{path} is not a readable BFM checkpoint (corrupted or not a torch file): {e}") from e
-    if not isinstance(record, dict) or "format_version" not in record:
+    record = load_checkpoint(path)
+    if "format_version" not in record:
         raise ValueError(f"{path} is not a BFM checkpoint (no format_version)")
     if record["format_version"] != FORMAT_VERSION:
         raise ValueError(f"{path} has BFM format version {record['format_version']}; this code reads {FORMAT_VERSION}")

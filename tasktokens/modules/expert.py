@@ -20,6 +20,7 @@ from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
+from tasktokens.checkpoints import load_checkpoint
 from tasktokens.envs.tasks.tracking import CLIP, REF_ACTION
 from tasktokens.modules.normalized_mlp import NormalizedMLP
 from tasktokens.modules.normalizer import RunningNorm
@@ -67,7 +68,7 @@ def load_tracking_expert(checkpoint: str | Path | dict, env,
     """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`: its path, or the record
     already read from it), in eval mode."""
     if not isinstance(checkpoint, dict):
-        checkpoint = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        checkpoint = load_checkpoint(checkpoint)
     expert = make_tracking_expert(env, hidden)
     expert.load_state_dict(checkpoint["actor"])
     return expert.eval()

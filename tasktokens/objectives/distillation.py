@@ -3,7 +3,8 @@
 The student's latent during training comes from the residual posterior, which sees the unmasked
 future: mu = mu_prior + mu_e, logvar = logvar_e, z = mu + exp(logvar / 2) * eps. The KL of that
 posterior from the prior, weighted by a coefficient ramped from 1e-4 to 1e-2, pulls the prior (the
-only part used at inference) toward it.
+only part used at inference) toward it. Below `free_nats` the KL is not penalised (free bits), so
+that the posterior keeps carrying information about the future and the decoder keeps reading z.
 """
 
 from __future__ import annotations
@@ -26,18 +27,18 @@ def kl_coefficient(frames: int, ramp_frames: int, start: float = 1e-4, end: floa
 
 
 class DistillationLoss(nn.Module):
-    """loss = MSE(student action, expert action) + beta * KL; returns the terms too."""
+    """loss = MSE(student action, expert action) + beta * max(KL, free_nats); returns the terms too."""
 
     def __init__(self, student: BehaviorFoundationModel) -> None:
         super().__init__()
         self.student = student
 
     def forward(self, inputs: dict[str, torch.Tensor], future: torch.Tensor, label: torch.Tensor,
-                beta: float) -> dict[str, torch.Tensor]:
+                beta: float, free_nats: float = 0.0) -> dict[str, torch.Tensor]:
         s = self.student
         mu_p, logvar_p = s.prior(*s.tokens(**inputs))
         mu_e, logvar_e = s.posterior_residual(inputs["observation"], future)
         z = mu_p + mu_e + torch.randn_like(mu_e) * (0.5 * logvar_e).exp()
         mse = (s.decode(inputs["observation"], z) - label).pow(2).mean()
         kl = kl_residual(mu_p, logvar_p, mu_e, logvar_e)
-        return {"loss": mse + beta * kl, "mse": mse.detach(), "kl": kl.detach()}
+        return {"loss": mse + beta * kl.clamp_min(free_nats), "mse": mse.detach(), "kl": kl.detach()}

@@ -11,7 +11,13 @@ rate, DAgger's checkpoints swing by a few clips from one to the next, and the an
 them. `rollout_log_std` adds Gaussian noise of that log-std to the executed action: rolled out by
 its mean alone, the student never visits (and the expert never labels) the states that the
 exploration noise of PPO through the frozen BFM leads to, and it falls there
-(benchmarks/jc_survival.py). Normalisers move between iterations only, as in training/ppo.py.
+(benchmarks/jc_survival.py). The noise can ramp in from 0 (DART-style: `noise_ramp_start`,
+`noise_ramp_frames`), so that the states it reaches stay ones the student can be taught.
+`rollout_latent="posterior"` acts, as the reference's DAgger does, on the posterior latent with
+a noise drawn once per episode (z = mu_p + mu_e + sigma_e * eps); "prior" acts on z = mu_p.
+`kl_free_nats` is a floor below which the KL is not penalised (free bits): with the ramped
+coefficient alone the KL of the shipped BFM fell to 6e-4 nats and the decoder stopped reading z.
+Normalisers move between iterations only, as in training/ppo.py.
 Resumable: the student (a BFM checkpoint), the optimiser state and the env's (the tracking
 curriculum) are written atomically every few minutes and at the end.
 """
@@ -27,15 +33,19 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.record.loggers.csv import CSVLogger
-from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_at_least
-from tasktokens.checkpoints import atomic_save, env_state_dict, load_env_state_dict, save_at_exit
+from tasktokens.training.loggers import drop_rows_after
+from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
+                                    save_at_exit)
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
 from tasktokens.training.masking import TargetMasker
+from tasktokens.training.ppo import progress_bar
+
+ROLLOUT_LATENTS = ("posterior", "prior")
 
 @dataclass
 class DistillConfig:
@@ -48,21 +58,37 @@ class DistillConfig:
     expert_warmup_frames: int = 300_000
     lr_decay_frames: int = 0
     rollout_log_std: float | None = None
+    noise_ramp_start: int = 0
+    noise_ramp_frames: int = 0
+    rollout_latent: str = "posterior"
+    kl_free_nats: float = 0.0
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
 
     def __post_init__(self) -> None:
         require_at_least(self, ("total_frames", "steps_per_iteration", "epochs", "minibatch"))
-        require_at_least(self, ("expert_warmup_frames", "lr_decay_frames"), 0)
+        require_at_least(self, ("expert_warmup_frames", "lr_decay_frames", "noise_ramp_start", "noise_ramp_frames"), 0)
         if self.rollout_log_std is not None and not math.isfinite(self.rollout_log_std):
             raise ValueError(f"rollout_log_std must be finite or None, got {self.rollout_log_std}")
+        if self.rollout_latent not in ROLLOUT_LATENTS:
+            raise ValueError(f"rollout_latent must be one of {ROLLOUT_LATENTS}, got {self.rollout_latent!r}")
+        if not (math.isfinite(self.kl_free_nats) and self.kl_free_nats >= 0):
+            raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""
         if self.expert_warmup_frames == 0:
             return 0.0
         return max(0.0, 1.0 - frames / self.expert_warmup_frames)
+
+    def noise_std(self, frames: int) -> float:
+        """The rollout noise's std at this point: exp(rollout_log_std), ramped in linearly from 0
+        over `noise_ramp_frames` from `noise_ramp_start` (0 before it; no ramp: all at once)."""
+        if self.rollout_log_std is None or frames < self.noise_ramp_start:
+            return 0.0
+        ramp = 1.0 if self.noise_ramp_frames == 0 else min(1.0, (frames - self.noise_ramp_start) / self.noise_ramp_frames)
+        return math.exp(self.rollout_log_std) * ramp
 
     def lr_at(self, frames: int) -> float:
         """`lr`, falling linearly to 0 over the last `lr_decay_frames` of `total_frames`."""
@@ -80,12 +106,24 @@ def rollout_action(student_action: torch.Tensor, label: torch.Tensor, config: Di
     if share > 0:
         steered = torch.rand(len(action), 1, generator=generator) < share
         action = torch.where(steered, label, action)
-    if config.rollout_log_std is not None:
-        action = action + math.exp(config.rollout_log_std) * torch.randn(action.shape, generator=generator)
+    std = config.noise_std(frames)
+    if std > 0:
+        action = action + std * torch.randn(action.shape, generator=generator)
     return action.clamp(-1.0, 1.0)
 
 
-def _future(td: TensorDictBase) -> torch.Tensor:
+def student_mean(student: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], future: torch.Tensor,
+                 eps: torch.Tensor, latent: str) -> torch.Tensor:
+    """The student's action mean in a rollout: on z = mu_p ("prior"), or on the posterior latent
+    z = mu_p + mu_e + sigma_e * eps with the episode's noise eps ("posterior")."""
+    if latent == "prior":
+        return student(**inputs)
+    mu_p, _ = student.prior(*student.tokens(**inputs))
+    mu_e, logvar_e = student.posterior_residual(inputs["observation"], future)
+    return student.decode(inputs["observation"], mu_p + mu_e + eps * (0.5 * logvar_e).exp())
+
+
+def unmasked_future(td: TensorDictBase) -> torch.Tensor:
     """The unmasked sparse future, flat: what the posterior sees."""
     targets = torch.cat((td.get(TARGETS), td.get(TARGET_SLOTS).to(td.get(TARGETS).dtype)), -1)
     return targets.flatten(1)
@@ -103,9 +141,14 @@ def _refresh_normalizers(student: BehaviorFoundationModel, batch: TensorDictBase
 
 def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig, run_dir: str | Path,
             resume: bool = True, progress: bool = True) -> dict:
-    """Train `student` to imitate `expert` on `env` (a tracking env with priors="jc+text")."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    """Train `student` to imitate `expert` on `env` (a tracking env with priors="jc+text"); the run
+    directory is held for the whole run (a second trainer on it is refused)."""
+    with run_dir_lock(run_dir):
+        return _distill(env, expert, student, config, Path(run_dir), resume, progress)
+
+
+def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig, run_dir: Path, resume: bool,
+             progress: bool) -> dict:
     state_path, student_path = run_dir / "distill_state.pt", run_dir / "student.pt"
     optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
     frames = 0
@@ -115,12 +158,13 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
             raise ValueError(f"{student_path} is a BFM of another size ({saved.config} there, {student.config} "
                              f"here); restart (--restart) or use another run directory")
         student.load_state_dict(saved.state_dict())
-        record = torch.load(state_path, weights_only=False)
+        record = load_checkpoint(state_path)
         optimizer.load_state_dict(record["optimizer"])
         if "env" in record:  # the tracking curriculum; states from before it load without
             load_env_state_dict(env, record["env"], state_path)
         frames = record["frames"]
         env.set_seed(config.seed + frames)  # a resumed run draws new starts, not the first ones again
+        drop_rows_after(run_dir / "distill", frames)
     generator = torch.Generator().manual_seed(config.seed + frames)
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator)
@@ -131,7 +175,7 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
     (run_dir / "distill_config.json").write_text(json.dumps(asdict(config), indent=1))
     stats: dict = {}
     start = last_save = time.perf_counter()
-    bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
+    bar = progress_bar(config.total_frames, frames, progress)
 
     def save() -> None:
         save_bfm(student, student_path, metrics={"frames": frames, **stats})
@@ -140,6 +184,7 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
 
     td = env.reset()
     episode_start = torch.ones(n, dtype=torch.bool)
+    eps = torch.zeros(n, student.config.latent)
     try:
         with save_at_exit(save):
             while frames < config.total_frames:
@@ -149,11 +194,14 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                     group["lr"] = config.lr_at(frames)
                 for _ in range(config.steps_per_iteration):
                     inputs = bfm_inputs(masker(td.clone(), episode_start))
+                    future = unmasked_future(td)
+                    fresh = int(episode_start.sum())
+                    eps[episode_start] = torch.randn(fresh, eps.shape[1], generator=generator)
                     with torch.no_grad():
                         label = expert(td.clone()).get("loc")
-                        action = rollout_action(student(**inputs), label, config, frames, generator)
-                    records.append(TensorDict({**inputs,
-                                               "future": _future(td), "label": label}, batch_size=[n]))
+                        mean = student_mean(student, inputs, future, eps, config.rollout_latent)
+                        action = rollout_action(mean, label, config, frames, generator)
+                    records.append(TensorDict({**inputs, "future": future, "label": label}, batch_size=[n]))
                     out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
                     episode_start = out["next", keys.DONE].reshape(n)
                 batch = torch.cat(records)
@@ -161,7 +209,8 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                 for _ in range(config.epochs):
                     for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
                         mb = batch[idx]
-                        losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta)
+                        losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta,
+                                         config.kl_free_nats)
                         optimizer.zero_grad()
                         losses["loss"].backward()
                         torch.nn.utils.clip_grad_norm_(student.parameters(), config.grad_clip)
@@ -169,11 +218,11 @@ def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig
                 _refresh_normalizers(student, batch)
                 frames += len(batch)
                 stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share,
-                         "lr": optimizer.param_groups[0]["lr"]}
+                         "lr": optimizer.param_groups[0]["lr"], "noise_std": config.noise_std(frames)}
                 for name, value in stats.items():
                     logger.log_scalar(name, value, step=frames)
+                bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)
                 bar.update(len(batch))
-                bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()})
                 if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
                     save()
                     last_save = time.perf_counter()

@@ -22,9 +22,11 @@ from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, NUM_TARGETS, TEXT, TEXT_MASK
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.modules.bfm import bfm_inputs
+from tasktokens.training import one_torch_thread
 from tasktokens.training.masking import show_targets
 
 SUCCESS_DRIFT = 0.5
+LOCOMOTION = ("walk", "turn", "run", "jog", "stand")  # name prefixes of the locomotion clips
 MAX_STEPS = 300
 
 
@@ -90,7 +92,9 @@ def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_s
     finished = np.zeros(n, dtype=bool)
     survived = np.zeros(n, dtype=bool)
     for _ in range(max_steps):
-        data, td = env.step_and_maybe_reset(td.set(keys.ACTION, policy(td).clamp(-1.0, 1.0)))
+        with one_torch_thread():
+            action = policy(td).clamp(-1.0, 1.0)
+        data, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
         nxt = data["next"]
         error = nxt[keys.TASK_ERROR].squeeze(-1).numpy()
         done = nxt[keys.DONE].squeeze(-1).numpy()
@@ -111,11 +115,12 @@ def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_s
 
 
 def summary(results: list[dict]) -> dict:
-    """Success rates overall and on the locomotion clips (walks, turns, run)."""
+    """Success rates overall and on the locomotion clips (LOCOMOTION: walks, turns, runs, jogs,
+    stands and the synthetic clips made of them)."""
     def rate(rows):
         return float(np.mean([r["success"] for r in rows])) if rows else float("nan")
 
-    locomotion = [r for r in results if r["clip"].split("_mirror")[0].startswith(("walk", "turn", "run"))]
+    locomotion = [r for r in results if r["clip"].split("_mirror")[0].startswith(LOCOMOTION)]
     good = [r["mean_error_cm"] for r in results if r["success"]]
     return {"success": rate(results), "locomotion_success": rate(locomotion),
             "mean_error_cm_where_success": float(np.mean(good)) if good else float("nan")}

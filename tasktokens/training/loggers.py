@@ -1,4 +1,5 @@
-"""Loggers beyond the CSV one every run writes: Weights & Biases, offline when it cannot be reached."""
+"""Loggers: the CSV logs of a resumed run cut back to its checkpoint, and Weights & Biases,
+offline when it cannot be reached."""
 
 from __future__ import annotations
 
@@ -7,6 +8,17 @@ import socket
 from pathlib import Path
 
 WANDB_HOST = ("api.wandb.ai", 443)
+
+
+def drop_rows_after(log_dir: str | Path, frames: int) -> None:
+    """Cut every CSV scalar log under log_dir/scalars back to the rows of steps <= frames: a run
+    resumed from its checkpoint at `frames` logs the steps after it again, which a killed run had
+    already written once."""
+    for path in sorted(Path(log_dir, "scalars").glob("*.csv")):
+        lines = path.read_text().splitlines()
+        kept = [line for line in lines if line and float(line.split(",", 1)[0]) <= frames]
+        if len(kept) != len(lines):
+            path.write_text("".join(line + "\n" for line in kept))
 
 
 def _reachable(address: tuple[str, int], timeout: float = 2.0) -> bool:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -35,8 +36,9 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import require_at_least
-from tasktokens.checkpoints import (atomic_save, bfm_hashes, env_state_dict, load_env_state_dict, load_slim_state_dict,
-                                    save_at_exit, slim_state_dict)
+from tasktokens.training.loggers import drop_rows_after
+from tasktokens.checkpoints import (atomic_save, bfm_hashes, env_state_dict, load_checkpoint, load_env_state_dict,
+                                    load_slim_state_dict, run_dir_lock, save_at_exit, slim_state_dict)
 from tasktokens.modules.normalized_mlp import NormalizedValue
 from tasktokens.objectives.ppo import make_gae
 
@@ -124,9 +126,9 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
 
 def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> int:
     """Load a checkpoint into the env's state (a task's curriculum, a transform's statistics), the
-    networks and Adam's moments; returns its frame count. The learning rates stay the config's
+    networks and Adam's moments; returns its frame count and last statistics. The learning rates stay the config's
     (Adam's saved state would restore the old ones). Checkpoints from before the env state load without it."""
-    record = torch.load(checkpoint, weights_only=False)
+    record = load_checkpoint(checkpoint)
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
         critic.load_state_dict(record["critic"])
@@ -142,7 +144,19 @@ def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimiz
         warnings.warn(f"optimiser state not restored ({e}); Adam's moments start afresh", stacklevel=2)
     for group, lr in zip(optimizer.param_groups, lrs):
         group["lr"] = lr
-    return record["frames"]
+    return record["frames"], record.get("stats", {})
+
+
+def whole_batches(frames: int, frames_per_batch: int) -> int:
+    """`frames` rounded up to whole batches: what the collector will deliver."""
+    return -(-frames // frames_per_batch) * frames_per_batch
+
+
+def progress_bar(total: int, initial: int, enabled: bool) -> tqdm:
+    """A frames bar; in a log file (not a terminal) it writes a line every 30 s, not every update."""
+    interactive = sys.stderr.isatty()
+    return tqdm(total=total, initial=initial, disable=not enabled, unit="frames", unit_scale=False,
+                mininterval=0.5 if interactive else 30.0, dynamic_ncols=interactive)
 
 
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
@@ -154,9 +168,16 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     `loss` defaults to a plain ClipPPOLoss (clip, no entropy bonus, L2 critic, normalised
     advantages); every "loss_*" entry it returns is summed. Only parameters that require grad are
     optimised (a frozen BFM's are not), the actor's and the critic's at their own learning rates.
+    The run directory is held for the whole run: a second trainer on it is refused.
     """
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    with run_dir_lock(run_dir):
+        return _train_ppo(env, actor, critic, config, Path(run_dir), resume, progress, loss, evaluate, loggers,
+                          metadata)
+
+
+def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: bool, progress: bool,
+               loss: ClipPPOLoss | None, evaluate: Callable[[], dict[str, float]] | None,
+               loggers: Sequence[Logger], metadata: dict | None) -> dict:
     checkpoint = run_dir / "checkpoint.pt"
     if loss is None:
         loss = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_coeff=0.0,
@@ -168,19 +189,24 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     if config.frames_per_batch % num_envs:
         raise ValueError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of the env count "
                          f"({num_envs}): torchrl's Collector would round the batch up past the storage")
-    frames = 0
+    frames, saved_stats = 0, {}
     if resume and checkpoint.exists():
-        frames = _resume(checkpoint, env, actor, critic, optimizer)
+        frames, saved_stats = _resume(checkpoint, env, actor, critic, optimizer)
         env.set_seed(config.seed + frames)  # a resumed run draws new goals and starts, not the first ones again
+        drop_rows_after(run_dir / "ppo", frames)
     torch.manual_seed(config.seed + frames)
     gae = make_gae(critic, config.gamma, config.lmbda)
     buffer = minibatch_buffer(config)
     loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
     (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
-    remaining = max(config.total_frames - frames, 0)
+    total = whole_batches(config.total_frames, config.frames_per_batch)
+    remaining = max(total - frames, 0)
     stats: dict = {}
     if remaining == 0:
-        return {"frames": frames, "seconds": 0.0}
+        return {**saved_stats, "frames": frames, "seconds": 0.0, "already_complete": True}
+    if total != config.total_frames and progress:
+        tqdm.write(f"{config.total_frames:,} frames rounded up to {total:,}: whole batches of {config.frames_per_batch:,}",
+                   file=sys.stderr)
 
     def log(values: dict[str, float]) -> None:
         for logger in loggers:
@@ -200,7 +226,6 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                           auto_register_policy_transforms=False)  # a feed-forward policy needs no InitTracker
     hashes = bfm_hashes(actor)
     start = last_save = time.perf_counter()
-    bar = tqdm(total=config.total_frames, initial=frames, disable=not progress, unit="frames")
 
     def save() -> None:
         atomic_save({"actor": slim_state_dict(actor), "bfm_hashes": hashes, "critic": critic.state_dict(),
@@ -209,7 +234,14 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                      "stats": stats, "metadata": metadata or {}}, checkpoint)
 
     actor.eval(), critic.eval()  # normalisers fixed while collecting and updating; see the module doc
-    evaluation = run_eval() if evaluate is not None and frames == 0 else {}
+    evaluation = {}
+    if evaluate is not None and frames == 0:
+        if progress:
+            tqdm.write("evaluating the untrained policy first (the curve's frame-0 point) ...", file=sys.stderr)
+        evaluation = run_eval()
+        if progress:
+            tqdm.write(f"frame-0 evaluation done in {time.perf_counter() - start:.0f} s; training", file=sys.stderr)
+    bar = progress_bar(total, frames, progress)
     try:
         with save_at_exit(save):
             for data in collector:
@@ -223,9 +255,9 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
                 if evaluate is not None and frames // config.eval_every_frames > before // config.eval_every_frames:
                     evaluation = run_eval()
                 stats.update(evaluation)
-                bar.update(data.numel())
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()
-                                 if k in ("episode_length", "reward_per_step", "eval_success_rate")})
+                                 if k in ("episode_length", "reward_per_step", "eval_success_rate")}, refresh=False)
+                bar.update(data.numel())
                 if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
                     save()
                     last_save = time.perf_counter()

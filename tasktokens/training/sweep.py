@@ -41,8 +41,17 @@ def write_sweep(results: dict[str, list[dict]], out_dir: str | Path) -> list[Pat
     return [out_dir / name for name in ("sweep.csv", "sweep.json", "sweep.png")]
 
 
-def _nominal(values: set[float]) -> float:
-    return min(values, key=lambda v: abs(v - 1.0))
+def sweep_lines(results: dict[str, list[dict]]) -> list[tuple[int, str, list[float], list[float]]]:
+    """(panel, label, x, success) for every line of the plot: panel 0 draws success against
+    friction, one line per policy and gravity; panel 1 against gravity, one per policy and friction.
+    Together they hold every grid point, not only the rows through nominal physics."""
+    lines = []
+    for label, rows in results.items():
+        for panel, (x_key, other) in enumerate((("friction", "gravity"), ("gravity", "friction"))):
+            for value in sorted({r[other] for r in rows}):
+                points = sorted((r[x_key], r["success_rate"]) for r in rows if r[other] == value)
+                lines.append((panel, f"{label}, {other} x{value:g}", *map(list, zip(*points))))
+    return lines
 
 
 def _plot(results: dict[str, list[dict]], out: Path) -> None:
@@ -51,21 +60,20 @@ def _plot(results: dict[str, list[dict]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-    for label, rows in results.items():
-        g0 = _nominal({r["gravity"] for r in rows})
-        f0 = _nominal({r["friction"] for r in rows})
-        by_friction = sorted((r["friction"], r["success_rate"]) for r in rows if r["gravity"] == g0)
-        by_gravity = sorted((r["gravity"], r["success_rate"]) for r in rows if r["friction"] == f0)
-        axes[0].plot(*zip(*by_friction), marker="o", label=label)
-        axes[1].plot(*zip(*by_gravity), marker="o", label=label)
-    axes[0].set_xlabel("friction scale (gravity nominal)")
-    axes[1].set_xlabel("gravity scale (friction nominal)")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    colors = {label: f"C{i}" for i, label in enumerate(results)}
+    styles, drawn = ("-", "--", ":", "-."), {}
+    for panel, label, xs, ys in sweep_lines(results):
+        policy = label.rsplit(", ", 1)[0]
+        k = drawn[panel, policy] = drawn.get((panel, policy), -1) + 1  # this policy's k-th line in the panel
+        axes[panel].plot(xs, ys, marker="o", color=colors[policy], linestyle=styles[k % len(styles)], label=label)
+    axes[0].set_xlabel("friction scale (one line per gravity scale)")
+    axes[1].set_xlabel("gravity scale (one line per friction scale)")
     axes[0].set_ylabel("success rate")
     for ax in axes:
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-    axes[0].legend()
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)

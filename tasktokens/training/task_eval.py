@@ -15,6 +15,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tasktokens import keys
+from tasktokens.training import one_torch_thread
 
 EVAL_ENVS = 64
 
@@ -75,7 +76,8 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
 
 
 def _act(policy, td: TensorDictBase) -> TensorDictBase:
-    out = policy(td)
+    with one_torch_thread():  # the same figures whatever the process's thread count
+        out = policy(td)
     if not isinstance(out, TensorDictBase):
         raise ValueError(f"the policy must return the TensorDict with {keys.ACTION!r} written, "
                          f"got {type(out).__name__}")

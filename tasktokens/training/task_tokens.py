@@ -16,7 +16,8 @@ from pathlib import Path
 
 import torch
 
-from tasktokens.checkpoints import load_slim_state_dict
+from tasktokens.names import METHODS
+from tasktokens.checkpoints import check_run_dir, load_checkpoint, load_slim_state_dict
 from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
                                        make_task_token_actor)
@@ -27,7 +28,6 @@ from tasktokens.training.plots import plot_runs
 from tasktokens.training.ppo import PPOConfig, train_ppo
 from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
 
-METHODS = ("task_tokens", "finetune", "ppo")
 EVAL_METHODS = (*METHODS, "jc_only")
 EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
 # What a run is: resuming a checkpoint that differs in one of these would continue another run (the
@@ -108,7 +108,8 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     run_dir = Path(run_dir)
     metadata = {"task": task, "method": method, "seed": seed, "bfm": str(bfm_path) if bfm_path else None,
                 "tasktokens_config": {k: v for k, v in asdict(config).items() if k != "ppo"}}
-    if resume:  # before anything is built: a refusal costs no BFM load and leaves no W&B run behind
+    check_run_dir(run_dir)  # before anything is built: a refusal costs no BFM load and leaves no W&B run behind
+    if resume:
         check_resumable(run_dir / "checkpoint.pt", metadata)
     env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
     actor, critic = make_networks(method, env, config, bfm_path, seed)
@@ -124,10 +125,11 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
                            progress=progress, loss=loss,
                            evaluate=lambda: evaluate_task(actor, eval_env, seed=seed + EVAL_SEED_OFFSET),
                            loggers=loggers, metadata=metadata)
-    finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too
+    finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too; one that never logged has none
         for logger in loggers:
             logger.experiment.finish()
-        plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
+        if (run_dir / "ppo" / "scalars").is_dir():
+            plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
     return result
 
 
@@ -139,8 +141,8 @@ def _saved_config(metadata: dict) -> dict:
 
 
 def _read_task_checkpoint(checkpoint: str | Path) -> dict:
-    record = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    if not isinstance(record, dict) or "task" not in (record.get("metadata") or {}):
+    record = load_checkpoint(checkpoint)
+    if "task" not in (record.get("metadata") or {}):
         raise ValueError(f"{checkpoint} is not a task checkpoint of `tasktokens train` (no task metadata)")
     return record
 

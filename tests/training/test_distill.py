@@ -2,10 +2,10 @@ import pytest
 import torch
 
 from tasktokens.envs import make_env
-from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, load_bfm
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, bfm_inputs, load_bfm
 from tasktokens.modules.expert import make_tracking_expert
-from tasktokens.objectives.distillation import kl_coefficient, kl_residual
-from tasktokens.training.distill import DistillConfig, distill, rollout_action
+from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient, kl_residual
+from tasktokens.training.distill import DistillConfig, distill, rollout_action, student_mean, unmasked_future
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
                  posterior_hidden=(32,), decoder_hidden=(32,))
@@ -95,12 +95,10 @@ def test_each_clip_is_labelled_by_its_assigned_expert(motion):
         ExpertPerClip(experts, torch.full((motion.num_clips,), 2))
 
 
-def test_cli_specialist_needs_a_known_clip(tmp_path):
-    from tasktokens.cli import main
+def test_cli_specialist_needs_a_known_clip(tmp_path, cli_fails):
 
-    with pytest.raises(SystemExit, match="--specialist takes CLIP=CHECKPOINT"):
-        main(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
-              "--run-dir", str(tmp_path)])
+    cli_fails(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
+              "--run-dir", str(tmp_path)], "--specialist takes CLIP=CHECKPOINT")
 
 
 def test_cli_rollout_log_std_must_be_finite(tmp_path, capsys):
@@ -109,3 +107,57 @@ def test_cli_rollout_log_std_must_be_finite(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["pretrain-distill", "--rollout-log-std", "nan", "--run-dir", str(tmp_path)])
     assert "expected a finite log-std, got 'nan'" in capsys.readouterr().err
+
+
+def test_rollout_noise_ramps_in_from_its_start():
+    config = DistillConfig(rollout_log_std=-2.0, noise_ramp_start=1000, noise_ramp_frames=400)
+    full = torch.tensor(-2.0).exp().item()
+    assert [config.noise_std(f) for f in (0, 999, 1000, 1200, 1400, 10**9)] == pytest.approx(
+        [0.0, 0.0, 0.0, full / 2, full, full])
+    assert DistillConfig().noise_std(10**9) == 0.0  # no rollout noise: none ever
+    assert DistillConfig(rollout_log_std=-2.0).noise_std(0) == pytest.approx(full)  # no ramp: all at once
+    with pytest.raises(ValueError, match="noise_ramp_frames"):
+        DistillConfig(noise_ramp_frames=-1)
+
+
+def test_kl_below_the_free_nats_floor_is_not_penalised():
+    torch.manual_seed(0)
+    student = BehaviorFoundationModel(TINY)
+    loss_fn = DistillationLoss(student)
+    env = make_env("tracking", 4, seed=0, priors="jc+text")
+    td = env.reset()
+    inputs, future = bfm_inputs(td), unmasked_future(td)
+    label = torch.zeros(4, TINY.action_size)
+    torch.manual_seed(1)
+    plain = loss_fn(inputs, future, label, beta=1.0)
+    torch.manual_seed(1)
+    floored = loss_fn(inputs, future, label, beta=1.0, free_nats=plain["kl"].item() + 1.0)
+    assert plain["kl"] > 0 and floored["kl"] == plain["kl"]
+    assert (floored["loss"] - floored["mse"]).item() == pytest.approx(plain["kl"].item() + 1.0)  # the floor, a constant
+    def grads(beta: float, free_nats: float) -> list[torch.Tensor]:
+        student.zero_grad()
+        torch.manual_seed(1)
+        loss_fn(inputs, future, label, beta=beta, free_nats=free_nats)["loss"].backward()
+        return [p.grad.clone() for p in student.posterior.parameters()]
+
+    floor = plain["kl"].item() + 1.0
+    for with_floor, without_kl in zip(grads(1.0, floor), grads(0.0, 0.0)):  # under the floor: no KL pull
+        assert torch.allclose(with_floor, without_kl)
+    assert any(not torch.allclose(a, b) for a, b in zip(grads(1.0, 0.0), grads(0.0, 0.0)))
+    with pytest.raises(ValueError, match="kl_free_nats"):
+        DistillConfig(kl_free_nats=-1.0)
+
+
+def test_posterior_rollouts_read_the_episode_noise_and_prior_rollouts_do_not():
+    torch.manual_seed(0)
+    student = BehaviorFoundationModel(TINY)
+    env = make_env("tracking", 4, seed=0, priors="jc+text")
+    td = env.reset()
+    inputs, future = bfm_inputs(td), unmasked_future(td)
+    zero, one = torch.zeros(4, TINY.latent), torch.ones(4, TINY.latent)
+    with torch.no_grad():
+        assert torch.equal(student_mean(student, inputs, future, zero, "prior"), student(**inputs))
+        assert not torch.allclose(student_mean(student, inputs, future, zero, "posterior"),
+                                  student_mean(student, inputs, future, one, "posterior"))
+    with pytest.raises(ValueError, match="rollout_latent"):
+        DistillConfig(rollout_latent="mean")

@@ -5,7 +5,7 @@ import torch
 
 from tasktokens.envs import MotionLibrary
 from tasktokens.envs.tasks.tracking import TrackingTask
-from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, load_bfm
 from tasktokens.training.evaluate import bfm_policy, evaluate_tracking, summary, zero_shot_walk
 
 TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
@@ -75,3 +75,17 @@ def test_pelvis_t10_conditioning_shows_one_token_only(two_clips):
     last.get(TARGETS)[:, NEAR_STEPS - 1, :6] += 1.0  # ... at t+10
     assert torch.equal(policy(td), policy(earlier))
     assert not torch.equal(policy(td), policy(last))
+
+
+def test_tracking_figures_do_not_depend_on_the_thread_count(motion):
+    """Two torch threads sum a matmul in another order than one; the evaluation runs on one."""
+    bfm = load_bfm()
+    threads = torch.get_num_threads()
+    try:
+        runs = []
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            runs.append(evaluate_tracking(bfm_policy(bfm, "sparse"), motion, 20))
+    finally:
+        torch.set_num_threads(threads)
+    assert runs[0] == runs[1]  # every clip's error to the last bit

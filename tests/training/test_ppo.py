@@ -171,14 +171,13 @@ def test_task_token_checkpoints_are_slim_and_tied_to_their_bfm(motion, tmp_path)
         train_ppo(env, actor3, critic3, longer, tmp_path, progress=False, loss=loss3)
 
 
-def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys):
+def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys, cli_fails):
     from tasktokens.cli import main
 
     main(["pretrain-expert", "--run-dir", str(tmp_path), "--clips", "walk", "--frames", "64", "--envs", "4",
           "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"])
     assert "'frames': 64" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="unknown clips.*moonwalk.*available.*walk"):
-        main(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"])
+    cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"], "unknown clips.*moonwalk.*available.*walk")
 
 
 def test_episode_stats_give_the_fall_share_of_the_finished_episodes():

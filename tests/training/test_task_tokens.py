@@ -101,7 +101,7 @@ def test_eval_policies_of_a_checkpoint_and_of_the_jc_baseline(trained):
             load_eval_policy(*both_or_neither)
 
 
-def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
+def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys, cli_fails):
     root, _ = trained
     checkpoint = str(root / "run" / "checkpoint.pt")
     main(["eval", checkpoint, "--envs", "2", "--out", str(tmp_path / "eval.json")])
@@ -121,19 +121,14 @@ def test_cli_eval_sweep_and_plot(trained, tmp_path, capsys):
     assert (tmp_path / "curves.png").exists()
     main(["plot", f"tt seeds={root / 'run'},{root / 'run'}", "--out", str(tmp_path / "seeds.png")])
     assert (tmp_path / "seeds.png").exists()
-    with pytest.raises(SystemExit, match="no such run directory"):
-        main(["plot", f"tt={root / 'missing'}", "--out", str(tmp_path / "x.png")])
-    with pytest.raises(SystemExit, match="not both"):
-        main(["eval", checkpoint, "--jc", "direction"])
-    with pytest.raises(SystemExit, match="CHECKPOINTs"):
-        main(["sweep"])
-    with pytest.raises(SystemExit, match="not a task checkpoint"):
-        main(["eval", str(root / "bfm.pt")])
-    with pytest.raises(SystemExit, match="friction scale must be >= 0"):
-        main(["sweep", checkpoint, "--friction", "-1", "--envs", "1"])
+    cli_fails(["plot", f"tt={root / 'missing'}", "--out", str(tmp_path / "x.png")], "no such run directory")
+    cli_fails(["eval", checkpoint, "--jc", "direction"], "not both")
+    cli_fails(["sweep"], "CHECKPOINTs")
+    cli_fails(["eval", str(root / "bfm.pt")], "not a task checkpoint")
+    cli_fails(["sweep", checkpoint, "--friction", "-1", "--envs", "1"], "scale factors must be positive")
 
 
-def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path):
+def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path, cli_fails):
     root, _ = trained
     train_task("direction", "finetune", tmp_path / "finetune", SMALL, bfm_path=root / "bfm.pt", progress=False)
     train_task("direction", "ppo", tmp_path / "ppo", SMALL, progress=False)
@@ -143,12 +138,9 @@ def test_eval_tracking_reads_the_bfm_inside_a_task_checkpoint(trained, tmp_path)
         report = json.loads((tmp_path / "t.json").read_text())
         assert (report["bfm_hash"] == base) == unchanged  # Task Tokens' BFM is the one it was given
         assert set(report["summary"]) == {"full", "sparse", "pelvis_t+10"}
-    with pytest.raises(SystemExit, match="has no BFM to track with"):
-        main(["eval-tracking", str(tmp_path / "ppo" / "checkpoint.pt")])
-    with pytest.raises(SystemExit, match="--steps must be >= 1"):
-        main(["eval-tracking", str(root / "bfm.pt"), "--steps", "0"])
-    with pytest.raises(SystemExit, match="--bfm is for a task checkpoint"):
-        main(["eval-tracking", str(root / "bfm.pt"), "--bfm", str(root / "bfm.pt")])
+    cli_fails(["eval-tracking", str(tmp_path / "ppo" / "checkpoint.pt")], "has no BFM to track with")
+    cli_fails(["eval-tracking", str(root / "bfm.pt"), "--steps", "0"], "--steps: must be >= 1")
+    cli_fails(["eval-tracking", str(root / "bfm.pt"), "--bfm", str(root / "bfm.pt")], "--bfm is for a task checkpoint")
 
 
 def test_render_writes_an_mp4(trained, tmp_path):
@@ -231,8 +223,6 @@ def test_checkpoints_from_before_bfm_log_std_sampled_with_the_bfms_sigma(tmp_pat
             check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=-4.0))
 
 
-def test_cli_resume_needs_a_checkpoint(tmp_path):
-    with pytest.raises(SystemExit, match="has no checkpoint.pt to continue from"):
-        main(["train", "--task", "direction", "--resume", "--run-dir", str(tmp_path / "empty")])
-    with pytest.raises(SystemExit, match="contradict"):
-        main(["train", "--task", "direction", "--resume", "--restart", "--run-dir", str(tmp_path)])
+def test_cli_resume_needs_a_checkpoint(tmp_path, cli_fails):
+    cli_fails(["train", "--task", "direction", "--resume", "--run-dir", str(tmp_path / "empty")], "has no checkpoint.pt to continue from")
+    cli_fails(["train", "--task", "direction", "--resume", "--restart", "--run-dir", str(tmp_path)], "contradict")

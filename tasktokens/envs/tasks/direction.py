@@ -47,6 +47,8 @@ def direction_reward(velocity: np.ndarray, direction: np.ndarray, speed: np.ndar
 
 class DirectionTask(Task):
     name = "direction"
+    goal_text = "move along a target direction at a target speed (0 or 1.2-6 m/s), new every 199 steps"
+    success_text = "after a 60-step grace, the speed along the target within +-20% at every step of the 199-step segment"
     grace_steps = GRACE_STEPS
     goal_size = 3
 

@@ -31,6 +31,8 @@ SUCCESS_LENGTH = 1.5
 
 class LongJumpTask(Task):
     name = "long_jump"
+    goal_text = "run 20 m down a 1 m corridor and jump past the take-off line"
+    success_text = "a jump longer than 1.5 m past the line"
     faces_forward = True
 
     def edit_scene(self, spec: mujoco.MjSpec) -> None:

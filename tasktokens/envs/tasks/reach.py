@@ -27,6 +27,8 @@ HAND = "right_hand"
 
 class ReachTask(Task):
     name = "reach"
+    goal_text = "bring the right hand to a target point, new every 90-119 steps"
+    success_text = "from step 60 after a change until the next, the hand within 0.2 m of the target"
 
     def bind(self, env) -> None:
         super().bind(env)

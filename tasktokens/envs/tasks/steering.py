@@ -22,6 +22,8 @@ FACING_TOLERANCE = math.radians(45.0)
 
 class SteeringTask(DirectionTask):
     name = "steering"
+    goal_text = "Direction plus a target facing: walk sideways or backwards while facing it"
+    success_text = "after an 80-step grace, speed within +-20% and facing within 45 deg at every step of the segment"
     grace_steps = 80
     goal_size = 5
 

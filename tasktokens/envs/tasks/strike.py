@@ -39,6 +39,8 @@ STRIKE_BODIES = ("right_hand", "right_lower_arm", "right_foot", "left_foot")
 
 class StrikeTask(Task):
     name = "strike"
+    goal_text = "walk to a standing 0.4 x 0.4 x 1.8 m box 0.5-10 m away and knock it over"
+    success_text = "the box down (its up axis > 78 deg from vertical) at the episode's end"
 
     def edit_scene(self, spec: mujoco.MjSpec) -> None:
         """The box, and a contact sensor between it and each humanoid body."""

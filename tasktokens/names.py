@@ -1,0 +1,5 @@
+"""The names a user types: the paper's tasks and the training methods (a leaf module, so that the
+command line can offer them without importing torch)."""
+
+TRAINABLE_TASKS = ("direction", "steering", "reach", "strike", "long_jump")  # tracking and upright serve pretraining
+METHODS = ("task_tokens", "finetune", "ppo")

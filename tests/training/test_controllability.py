@@ -1,0 +1,51 @@
+"""The controllability measurements, on the shipped BFM where a figure is known, and the benchmark
+end to end on a tiny BFM."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tasktokens.modules.bfm import load_bfm
+from tasktokens.training import controllability as ctl
+
+BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "bfm_controllability.py"
+
+
+def test_asked_rollout_starts_standing_and_sets_the_ask(tiny_bfm_path):
+    bfm = load_bfm(tiny_bfm_path)
+    turn = np.array([np.pi / 2, -np.pi / 2])
+    rollout = ctl.asked_rollout(bfm, 1.0, turn, num_envs=2, steps=3, starts="stand")
+    assert rollout.along.shape == rollout.planar.shape == rollout.heading_error.shape == (3, 2)
+    assert rollout.heading_error[0] == pytest.approx(np.pi / 2, abs=0.1)  # the ask is 90 deg off at the start
+    assert rollout.fell.shape == (2,)
+    with pytest.raises(ValueError, match="starts"):
+        ctl.start_library("lying")
+
+
+def test_the_shipped_bfm_has_the_audited_authority_and_latent_gain():
+    """The audit's figures (bfm-audit.md: 0.095 left vs right, z gain 0.003) on fewer states."""
+    bfm = load_bfm()
+    env, td = ctl.walking_states(bfm, 16)
+    same = ctl.prompt_authority(bfm, env, td, (1.0, 0.0), (1.0, 0.0))
+    left_right = ctl.prompt_authority(bfm, env, td, (1.0, np.pi / 2), (1.0, -np.pi / 2))
+    assert same == 0.0 and 0.06 < left_right < 0.13
+    assert ctl.latent_gain(bfm, td) < 0.01
+
+
+@pytest.mark.slow
+def test_the_benchmark_writes_every_row_for_each_bfm(tiny_bfm_path, tmp_path):
+    results = tmp_path / "RESULTS.md"
+    done = subprocess.run([sys.executable, str(BENCHMARK), "--bfm", str(tiny_bfm_path), "--bfm", "shipped", "--quick",
+                           "--envs", "4", "--survival-envs", "4", "--tracking-steps", "3", "--results", str(results)],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    table = [line for line in results.read_text().splitlines() if line.startswith("| ")]
+    assert "shipped (9792de91)" in table[0] and "tiny_bfm.pt" in table[0]
+    figures = [line.split(" | ")[0] for line in table[2:]]
+    for needed in ("speed asked 3 m/s", "stop:", "turn 90 deg", "sigma exp(-2.9)", "turn left 90 vs right 90",
+                   "KL(posterior", "z at the prior's sigma", "tracking full: v2 locomotion", "tracking sparse"):
+        assert any(needed in f for f in figures), needed
+    assert all(line.count(" | ") == 3 for line in table[2:])  # figure, target, two BFMs
