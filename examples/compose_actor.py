@@ -24,10 +24,11 @@ from tasktokens.modules import TaskEncoder, load_bfm
 from tasktokens.modules.actors import BFMPolicyHead
 from tasktokens.modules.bfm import BFM_INPUTS
 
-parser = argparse.ArgumentParser()
-parser.add_argument("--prompt", default="a person walks forward", help="a shipped prompt (any, with the text extra)")
-parser.add_argument("--bfm", default=None)
-parser.add_argument("--steps", type=int, default=30)
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--prompt", default="a person walks forward",
+                    help="a shipped prompt (`tasktokens prompts` lists them; any other needs the [text] extra)")
+parser.add_argument("--bfm", default=None, help="a BFM checkpoint (default: the shipped one)")
+parser.add_argument("--steps", type=int, default=30, help="control steps to run the composed actor for")
 args = parser.parse_args()
 
 
@@ -36,18 +37,22 @@ class Prompt(nn.Module):
 
     def __init__(self, prompt: str) -> None:
         super().__init__()
-        self.register_buffer("embedding", embed([prompt])[0])
+        self.register_buffer("embedding", embed([prompt])[0])  # ValueError for a prompt it cannot embed
 
     def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         n = observation.shape[0]
         return self.embedding.expand(n, -1), torch.ones(n, 1, dtype=torch.bool)
 
 
+try:
+    prompt = Prompt(args.prompt)
+except ValueError as e:
+    parser.error(str(e))
 env = make_env("direction", 8, seed=0, priors="jc")  # J.C. targets from the env, text from us
 bfm = load_bfm(args.bfm)
 goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
 graph = TensorDictSequential(
-    TensorDictModule(Prompt(args.prompt), in_keys=[keys.OBSERVATION], out_keys=[TEXT, TEXT_MASK]),
+    TensorDictModule(prompt, in_keys=[keys.OBSERVATION], out_keys=[TEXT, TEXT_MASK]),
     TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden=(256, 256)),
                      in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[("tokens", "task")]),
     TensorDictModule(BFMPolicyHead(bfm, with_priors=True),

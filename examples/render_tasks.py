@@ -21,10 +21,10 @@ from tasktokens.envs.tasks import TASKS  # noqa: E402
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/images"))
-    parser.add_argument("--steps", type=int, default=60)
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--tasks", default=",".join(t for t in TASKS if t != "upright"))
+    parser.add_argument("--out", type=Path, default=Path("docs/images"), help="folder for <task>.png (and .mp4)")
+    parser.add_argument("--steps", type=int, default=60, help="random-action control steps per task")
+    parser.add_argument("--seed", type=int, default=1, help="seeds the env (start pose, goals)")
+    parser.add_argument("--tasks", default=",".join(t for t in TASKS if t != "upright"), help="comma-separated task names")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     for task in args.tasks.split(","):

@@ -16,10 +16,10 @@ from tqdm import tqdm
 from tasktokens.envs import make_env  # tasktokens
 from tasktokens.modules import load_bfm, make_critic, make_task_token_actor  # tasktokens
 
-parser = argparse.ArgumentParser()
-parser.add_argument("--frames", type=int, default=500_000)
-parser.add_argument("--envs", type=int, default=64)
-parser.add_argument("--bfm", default=None)
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--frames", type=int, default=500_000, help="frames to train")
+parser.add_argument("--envs", type=int, default=64, help="training envs (32 steps each per batch)")
+parser.add_argument("--bfm", default=None, help="a BFM checkpoint (default: the shipped one)")
 args = parser.parse_args()
 frames_per_batch, minibatch, epochs = args.envs * 32, min(512, args.envs * 32), 4
 

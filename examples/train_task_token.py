@@ -11,12 +11,12 @@ from tasktokens.objectives import make_ppo_loss
 from tasktokens.training.ppo import PPOConfig, train_ppo
 from tasktokens.training.task_eval import evaluate_task
 
-parser = argparse.ArgumentParser()
-parser.add_argument("--frames", type=int, default=1_000_000)
-parser.add_argument("--envs", type=int, default=64)
-parser.add_argument("--eval-envs", type=int, default=64)
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--frames", type=int, default=1_000_000, help="frames to train (default 1M: about 2 h on 2 cores)")
+parser.add_argument("--envs", type=int, default=64, help="training envs (32 steps each per batch)")
+parser.add_argument("--eval-envs", type=int, default=64, help="envs of each 300-step evaluation")
 parser.add_argument("--bfm", default=None, help="a BFM checkpoint (default: the shipped one)")
-parser.add_argument("--run-dir", default="runs/example_direction")
+parser.add_argument("--run-dir", default="runs/example_direction", help="checkpoint, CSV logs and curves go here")
 args = parser.parse_args()
 
 env = make_env("direction", args.envs, seed=0, priors="jc")  # J.C. priors: a pelvis path along the goal
