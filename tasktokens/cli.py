@@ -137,29 +137,12 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
-def _labeller(env, expert_path: str, specialists: list[str], hidden: tuple[int, ...]):
-    """The distillation's labeller: the expert, or with `--specialist CLIP=CHECKPOINT` entries an
-    ExpertPerClip that takes those clips' (and their mirrors') labels from their specialists."""
-    import torch
-
-    from tasktokens.envs.motion import MIRROR_SUFFIX
-    from tasktokens.modules.expert import ExpertPerClip, load_tracking_expert
-
-    names = env.base_env.task.motion.names
-    entries = [entry.partition("=") for entry in specialists]
-    for entry, (clip, sep, _) in zip(specialists, entries):
-        if not sep or clip not in names:
-            raise ValueError(f"--specialist takes CLIP=CHECKPOINT with a clip of {names}, got {entry!r}")
-    expert = load_tracking_expert(expert_path, env, hidden)
-    if not entries:
-        return expert
-    assignment = torch.zeros(len(names), dtype=torch.long)
-    for i, (clip, _, _) in enumerate(entries, start=1):
-        for name in (clip, clip + MIRROR_SUFFIX):
-            if name in names:
-                assignment[names.index(name)] = i
-    specialist_experts = [load_tracking_expert(path, env, hidden) for _, _, path in entries]
-    return ExpertPerClip([expert, *specialist_experts], assignment)
+def _specialist(entry: str) -> tuple[list[str], str]:
+    """--specialist CLIP[,CLIP...]=CHECKPOINT as (clips, checkpoint)."""
+    clips, sep, path = entry.partition("=")
+    if not sep or not clips or not path:
+        raise ValueError(f"--specialist takes CLIP[,CLIP...]=CHECKPOINT, got {entry!r}")
+    return [c for c in clips.split(",") if c], path
 
 
 def _pretrain_distill(args: argparse.Namespace) -> None:
@@ -167,13 +150,14 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
 
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
+    from tasktokens.modules.expert import make_labeller
     from tasktokens.training.distill import DistillConfig, distill
 
     _stop_on_sigterm()
     if args.threads:
         torch.set_num_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text", motion=MotionLibrary(path=args.motion))
-    expert = _labeller(env, args.expert, args.specialist, tuple(args.expert_hidden))
+    expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], tuple(args.expert_hidden))
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
@@ -537,8 +521,8 @@ def main(argv: list[str] | None = None) -> None:
     p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
     p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
-    p.add_argument("--specialist", action="append", default=[], metavar="CLIP=CHECKPOINT",
-                   help="label CLIP and its mirror with this stage-1 checkpoint instead (repeatable)")
+    p.add_argument("--specialist", action="append", default=[], metavar="CLIP[,CLIP...]=CHECKPOINT",
+                   help="label these clips and their mirrors with this stage-1 checkpoint instead (repeatable)")
     p.add_argument("--run-dir", default="runs/distill")
     p.add_argument("--frames", type=POSITIVE, default=5_000_000)
     p.add_argument("--envs", type=POSITIVE, default=64)
@@ -634,7 +618,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
     p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)
-    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines (storage sizes) are not for users
+    os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")  # torchrl's INFO lines (storage sizes) are not for users
+    logging.getLogger("torchrl").setLevel(os.environ["RL_LOGGING_LEVEL"])  # in case torchrl is imported already
     try:
         _writable(getattr(args, "out", None))
         args.func(args)

@@ -7,29 +7,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 import torch
 
 from tasktokens import keys
-from tasktokens.envs.humanoid import HumanoidEnv
 
-Marker = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # type, size(3), pos(3), mat(9), rgba(4)
-
-
-def arrow(start: np.ndarray, direction: np.ndarray, length: float, rgba: tuple) -> Marker:
-    """An arrow marker from `start` along `direction` (3-vectors)."""
-    quat, mat = np.zeros(4), np.zeros(9)
-    mujoco.mju_quatZ2Vec(quat, np.asarray(direction, dtype=np.float64))
-    mujoco.mju_quat2Mat(mat, quat)
-    size = np.array([0.03, 0.03, max(length, 0.05)])
-    return mujoco.mjtGeom.mjGEOM_ARROW.value, size, np.asarray(start, float), mat, np.asarray(rgba, float)
-
-
-def sphere(pos: np.ndarray, radius: float, rgba: tuple) -> Marker:
-    return (mujoco.mjtGeom.mjGEOM_SPHERE.value, np.array([radius] * 3), np.asarray(pos, float),
-            np.eye(3).flatten(), np.asarray(rgba, float))
+if TYPE_CHECKING:
+    from tasktokens.envs.humanoid import HumanoidEnv  # for typing only: the env does not import this module
 
 
 def render_rollout(env: HumanoidEnv, steps: int, policy: Callable[[torch.Tensor], torch.Tensor] | None = None,

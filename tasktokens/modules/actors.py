@@ -54,6 +54,25 @@ def _has_priors(env) -> bool:
     return keys.PRIOR in env.observation_spec.keys()
 
 
+def _refuse_rewritten_bfm_inputs(env) -> None:
+    """Refuse an env whose transforms rewrite what the frozen BFM reads (the state observation or
+    the prior tokens): the BFM normalises its inputs with the statistics of its pretraining, and an
+    observation normaliser in front of it (torchrl's VecNorm, which ppo_mujoco.py adds) feeds it
+    inputs it has never seen, and it falls."""
+    from torchrl.envs import TransformedEnv
+
+    read = {keys.OBSERVATION, *BFM_INPUTS.values()}
+    while isinstance(env, TransformedEnv):
+        for transform in env.transform:
+            written = {k if isinstance(k, str) else tuple(k) for k in (*transform.in_keys, *transform.out_keys)}
+            rewritten = sorted(str(k) for k in written & read)
+            if rewritten:
+                raise ValueError(f"{type(transform).__name__} rewrites {', '.join(rewritten)}, which the frozen BFM "
+                                 "reads as it was pretrained (it normalises its own inputs); leave it out of the env "
+                                 "of a BFM actor")
+        env = env.base_env
+
+
 def make_task_token_actor(env, bfm: BehaviorFoundationModel, hidden: Sequence[int] = (256, 256),
                           num_tokens: int = 1, log_std: float | None = None) -> ProbabilisticActor:
     """Task Tokens: a trainable TaskEncoder feeding a frozen BFM; a Normal with the BFM's fixed sigma,
@@ -76,6 +95,7 @@ def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
     """The J.C.-only baseline: no task token, the frozen BFM driven by the env's hand-made priors."""
     if not _has_priors(env):
         raise ValueError('the J.C.-only baseline needs an env with priors (make_env(..., priors="jc"))')
+    _refuse_rewritten_bfm_inputs(env)
     head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm, True, with_task_tokens=False),
                             in_keys=list(BFM_INPUTS.values()), out_keys=["loc", "scale"])
     return _normal_actor(env, head)
@@ -109,6 +129,7 @@ def _normal_actor(env, module) -> ProbabilisticActor:
 
 
 def _actor(env, bfm, hidden, num_tokens, log_std) -> ProbabilisticActor:
+    _refuse_rewritten_bfm_inputs(env)
     goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
                                in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])

@@ -99,3 +99,29 @@ class ExpertPerClip(TensorDictModuleBase):
         chosen = self.assignment[tensordict.get(CLIP).reshape(-1)]
         locs = torch.stack([e(tensordict.clone()).get("loc") for e in self.experts])  # (experts, N, actions)
         return tensordict.set("loc", locs[chosen, torch.arange(len(chosen))])
+
+
+def make_labeller(env, expert: str | Path | dict, specialists: Sequence[tuple[Sequence[str], str | Path]] = (),
+                  hidden: Sequence[int] = (512, 256)) -> TensorDictModuleBase:
+    """Distillation's labeller on a tracking env: the all-clip expert, or with specialists (each a
+    list of clip names and a stage-1 checkpoint, loaded once) an ExpertPerClip that labels those
+    clips and their mirrors by their specialist. A clip the env's MotionLibrary lacks is refused."""
+    from tasktokens.envs.motion import MIRROR_SUFFIX
+
+    names = env.base_env.task.motion.names
+    for clips, _ in specialists:
+        unknown = [c for c in clips if c not in names]
+        if unknown or not clips:
+            raise ValueError(f"--specialist takes clips of {names}, got {list(clips)}")
+    base = load_tracking_expert(expert, env, hidden)
+    if not specialists:
+        return base
+    assignment = torch.zeros(len(names), dtype=torch.long)
+    for i, (clips, _) in enumerate(specialists, start=1):
+        for clip in clips:
+            for name in (clip, clip + MIRROR_SUFFIX):
+                if name in names:
+                    assignment[names.index(name)] = i
+    experts = [base, *(load_tracking_expert(path, env, hidden) for _, path in specialists)]
+    return ExpertPerClip(experts, assignment)
+

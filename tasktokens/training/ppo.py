@@ -37,8 +37,9 @@ from tqdm import tqdm
 from tasktokens import keys
 from tasktokens.training import require_at_least
 from tasktokens.training.loggers import drop_rows_after
-from tasktokens.checkpoints import (atomic_save, bfm_hashes, env_state_dict, load_checkpoint, load_env_state_dict,
-                                    load_slim_state_dict, run_dir_lock, save_at_exit, slim_state_dict)
+from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
+                                    save_at_exit)
+from tasktokens.modules.frozen import bfm_hashes, load_slim_state_dict, slim_state_dict
 from tasktokens.modules.normalized_mlp import NormalizedValue
 from tasktokens.objectives.ppo import make_gae
 

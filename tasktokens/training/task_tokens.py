@@ -17,7 +17,8 @@ from pathlib import Path
 import torch
 
 from tasktokens.names import METHODS
-from tasktokens.checkpoints import check_run_dir, load_checkpoint, load_slim_state_dict
+from tasktokens.checkpoints import check_run_dir, load_checkpoint
+from tasktokens.modules.frozen import load_slim_state_dict
 from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
                                        make_task_token_actor)

@@ -82,3 +82,19 @@ def test_baselines(motion):
     assert jc(td.clone())["loc"].shape == (4, 28)
     with pytest.raises(ValueError, match="priors"):
         make_jc_actor(make_env("direction", 1, motion=motion), BehaviorFoundationModel(TINY))
+
+
+def test_bfm_actors_refuse_an_env_that_rewrites_what_the_bfm_reads(motion):
+    from torchrl.envs import VecNorm
+
+    from tasktokens.envs.transforms import FrictionPerturbation
+    from tasktokens.modules.actors import make_jc_actor
+
+    bfm = BehaviorFoundationModel(TINY).freeze()
+    physics = make_env("direction", 2, priors="jc", motion=motion).append_transform(FrictionPerturbation(0.5))
+    make_task_token_actor(physics, bfm)  # a physics transform leaves the observation alone
+    normalised = make_env("direction", 2, priors="jc", motion=motion).append_transform(
+        VecNorm(in_keys=["observation"], new_api=True))
+    for build in (make_task_token_actor, make_jc_actor):
+        with pytest.raises(ValueError, match="VecNorm.* rewrites observation, which the frozen BFM reads"):
+            build(normalised, bfm)

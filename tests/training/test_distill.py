@@ -98,7 +98,7 @@ def test_each_clip_is_labelled_by_its_assigned_expert(motion):
 def test_cli_specialist_needs_a_known_clip(tmp_path, cli_fails):
 
     cli_fails(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
-              "--run-dir", str(tmp_path)], "--specialist takes CLIP=CHECKPOINT")
+              "--run-dir", str(tmp_path)], "--specialist takes clips of")
 
 
 def test_cli_rollout_log_std_must_be_finite(tmp_path, capsys):
@@ -161,3 +161,17 @@ def test_posterior_rollouts_read_the_episode_noise_and_prior_rollouts_do_not():
                                   student_mean(student, inputs, future, one, "posterior"))
     with pytest.raises(ValueError, match="rollout_latent"):
         DistillConfig(rollout_latent="mean")
+
+
+def test_a_specialist_labels_every_clip_of_its_list_and_their_mirrors(motion, tmp_path):
+    from tasktokens.modules.expert import ExpertPerClip, make_labeller
+
+    env = make_env("tracking", 2, seed=0, motion=motion)
+    for name in ("expert", "specialist"):
+        torch.save({"actor": make_tracking_expert(env, hidden=(16,)).state_dict()}, tmp_path / f"{name}.pt")
+    labeller = make_labeller(env, tmp_path / "expert.pt", [(["kick", "punch"], tmp_path / "specialist.pt")], (16,))
+    assert isinstance(labeller, ExpertPerClip) and len(labeller.experts) == 2  # the specialist loaded once
+    chosen = {motion.names[i] for i in torch.nonzero(labeller.assignment == 1).flatten().tolist()}
+    assert chosen == {"kick", "kick_mirror", "punch", "punch_mirror"}
+    with pytest.raises(ValueError, match="takes clips of"):
+        make_labeller(env, tmp_path / "expert.pt", [(["kick", "moonwalk"], tmp_path / "specialist.pt")], (16,))

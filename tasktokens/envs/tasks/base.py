@@ -112,7 +112,7 @@ class Task:
             raise ValueError(f"the {self.name} task keeps no state, got {sorted(state)}")
 
     def markers(self, env_id: int) -> list:
-        """Targets to draw when rendering env env_id: tasktokens.envs.render marker tuples."""
+        """Targets to draw when rendering env env_id: tasktokens.envs.markers tuples."""
         return []
 
     def focus(self, env_id: int) -> list:

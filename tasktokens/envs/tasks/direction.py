@@ -23,6 +23,7 @@ from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, wrap_angle
 from tasktokens.envs.tasks.segments import SegmentTracker
+from tasktokens.envs.markers import arrow
 
 SEGMENT_STEPS = 199
 GRACE_STEPS = 60
@@ -113,8 +114,6 @@ class DirectionTask(Task):
         return success, valid
 
     def markers(self, env_id: int) -> list:
-        from tasktokens.envs.render import arrow
-
         start = self.env.sim.xpos[env_id, 1] * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.05]
         direction = [*self.direction[env_id], 0.0]
         return [arrow(start, direction, 0.3 * float(self.speed[env_id]), (0.1, 0.9, 0.2, 1))]

@@ -16,6 +16,7 @@ from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 from tasktokens.envs.tasks.segments import SegmentTracker
+from tasktokens.envs.markers import sphere
 
 SEGMENT_STEPS = (90, 119)
 GRACE_STEPS = 60
@@ -69,8 +70,6 @@ class ReachTask(Task):
         return success, valid
 
     def markers(self, env_id: int) -> list:
-        from tasktokens.envs.render import sphere
-
         return [sphere(self.target[env_id], 0.06, (1.0, 0.1, 0.1, 1))]
 
     def focus(self, env_id: int) -> list:

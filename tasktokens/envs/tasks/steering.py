@@ -16,6 +16,7 @@ import numpy as np
 from tasktokens.envs.tasks.base import StepContext
 from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.tasks.direction import MAX_TURN, UNIFORM_PROB, DirectionTask
+from tasktokens.envs.markers import arrow
 
 FACING_TOLERANCE = math.radians(45.0)
 
@@ -58,8 +59,6 @@ class SteeringTask(DirectionTask):
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)
 
     def markers(self, env_id: int) -> list:
-        from tasktokens.envs.render import arrow
-
         start = self.env.sim.xpos[env_id, 1] + [0.0, 0.0, 0.6]
         facing = arrow(start, [*self.facing_direction[env_id], 0.0], 0.8, (1.0, 0.6, 0.0, 1))
         return [*super().markers(env_id), facing]
