@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from tasktokens.names import METHODS, TRAINABLE_TASKS
+from tasktokens.names import EVAL_METHODS, METHODS, TRAINABLE_TASKS
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -471,6 +471,46 @@ def _list_prompts(args: argparse.Namespace) -> None:
         print(f"  {prompt}")
 
 
+def _table(args: argparse.Namespace) -> None:
+    import torch
+
+    from tasktokens.training import table as tb
+    from tasktokens.training.task_tokens import TaskTokensConfig
+
+    _stop_on_sigterm()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    root, out = Path(args.root), Path(args.out)
+    command = (f"tasktokens table --tasks {','.join(args.tasks)} --methods {','.join(args.methods)} --seeds {args.seeds} "
+               f"--other-seeds {args.other_seeds} --frames {args.frames} --root {args.root} --out {args.out}"
+               + (f" --bfm {args.bfm}" if args.bfm else ""))
+    cells = tb.cells(args.tasks, args.methods, args.seeds, args.other_seeds)
+    if not args.aggregate_only:
+        if args.nice:
+            os.nice(args.nice)
+        for i, cell in enumerate(cells, 1):
+            print(f"[{i}/{len(cells)}] {cell.task} / {cell.method} / seed {cell.seed}", flush=True)
+            result = tb.run_cell(cell, root, args.frames, TaskTokensConfig(), args.bfm, args.eval_envs)
+            state = (f"success {result['success_rate']:.1%} over {result['windows']:.0f} windows"
+                     if "success_rate" in result else f"died: {result.get('error')}")
+            print(f"    {state}", flush=True)
+    table = tb.aggregate(root, args.tasks, args.methods)
+    tb.write_table(table, out, command, args.bfm or "the shipped one")
+    print(f"wrote {out}")
+
+
+def _csv(choices: tuple[str, ...]):
+    """argparse type of a comma-separated subset of `choices`."""
+    def parse(text: str) -> list[str]:
+        names = [t for t in text.split(",") if t]
+        unknown = [t for t in names if t not in choices]
+        if not names or unknown:
+            raise argparse.ArgumentTypeError(f"expected names among {', '.join(choices)}, got {text!r}")
+        return names
+
+    return parse
+
+
 def _one_line(error: BaseException) -> str:
     """An expected failure as one line: OSError's own message without its errno prefix."""
     if isinstance(error, OSError) and error.strerror:
@@ -599,6 +639,21 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--gravity", type=_factors, default=(1.0, 1.25, 1.5))
             p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
         p.set_defaults(func={"eval": _eval, "sweep": _sweep, "render": _render}[name])
+    p = sub.add_parser("table", help="the paper's table: task x method x seed cells at one frame budget, "
+                                     "resumable, then TABLE.md and convergence plots")
+    p.add_argument("--tasks", type=_csv(TRAINABLE_TASKS), default=list(TRAINABLE_TASKS))
+    p.add_argument("--methods", type=_csv(EVAL_METHODS), default=list(EVAL_METHODS))
+    p.add_argument("--seeds", type=POSITIVE, default=3, help="seeds of Task Tokens and PPO")
+    p.add_argument("--other-seeds", type=POSITIVE, default=1, help="seeds of fine-tune and J.C.-only")
+    p.add_argument("--frames", type=POSITIVE, default=2_000_000, help="training frames of every learning cell")
+    p.add_argument("--eval-envs", type=POSITIVE, default=256, help="final evaluation windows per cell (at least)")
+    p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the shipped one)")
+    p.add_argument("--root", default="reference_runs/table", help="one run directory per cell below it")
+    p.add_argument("--out", default="reference_runs/TABLE.md")
+    p.add_argument("--nice", type=NON_NEGATIVE, default=10, help="lower the process's priority by this much (0: not)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--aggregate-only", action="store_true", help="only read the cells done so far and write the table")
+    p.set_defaults(func=_table)
     p = sub.add_parser("plot", help="success and return vs frames of training runs, in one PNG")
     p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR; LABEL=DIR,DIR,... draws "
                                            "the runs' (seeds') mean with a +-1 std band")

@@ -64,7 +64,8 @@ class HumanoidEnv(EnvBase):
         task: the Task (default: UprightTask, which rewards staying upright).
         num_envs: number of simulations; the env's batch_size is [num_envs].
         reset_mode: "stand" (the model's standing pose) or "motion" (a frame of `motion`).
-        motion: the MotionLibrary for "motion" resets (default: the shipped core set).
+        motion: the MotionLibrary for "motion" resets (default: the shipped core set's clips the
+            task starts from, `task.start_clips`: walks and turns for the paper's tasks).
         random_heading: turn every reset pose by a uniform random yaw (unless the task wants
             its episodes to start facing +x).
         frame_skip: physics substeps per control step (4: 30 Hz control at 120 Hz physics).
@@ -114,9 +115,8 @@ class HumanoidEnv(EnvBase):
         self.rng = torch.Generator()
         if seed is not None:
             self.rng.manual_seed(seed)
-        self.motion = motion if motion is not None or reset_mode == "stand" else MotionLibrary()
-
         self.task = task if task is not None else UprightTask()
+        self.motion = motion if motion is not None or reset_mode == "stand" else MotionLibrary(self.task.start_clips)
         spec = humanoid_spec()
         self.task.edit_scene(spec)
         self.model = spec.compile()

@@ -214,19 +214,20 @@ HEAD_WALK_HEIGHT = 1.32
 # (scratch checks) or at once (benchmarks/jc_survival.py).
 TURN_RATE = 0.7
 STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
-STRIKE_NEAR = 2.0  # m: closer than this the Strike prior switches to the kick prompt
+STRIKE_NEAR = 2.0  # m: closer than this the Strike prior hides every token (the task token strikes)
 
 
 @dataclass
 class Prior:
     """What a task's prior gives: target frames, and optionally text shown where prompt_on (N,)
     is True: one `prompt` for all (a finite-state machine's text phase) or per-env embeddings
-    `text` (N, 384) (a clip's own description in pretraining)."""
+    `text` (N, 384) (a clip's own description in pretraining); `text_off` hides the text token."""
 
     frames: TargetFrames
     prompt: str | None = None
     prompt_on: torch.Tensor | None = None
     text: torch.Tensor | None = None
+    text_off: bool = False  # no text at all, whatever the priors mode (Strike, as the reference)
 
 
 def _t(array) -> torch.Tensor:
@@ -277,12 +278,10 @@ def reach_prior(task, ctx: PriorState) -> Prior:
 
 
 def strike_prior(task, ctx: PriorState) -> Prior:
-    """The Strike finite-state machine, per env: (1) farther than 2 m from the box, walk at it,
-    turning to face it at TURN_RATE (t+10 and far tokens: pelvis and head, root velocity); (2)
-    closer, hide the targets and prompt "a person performs a kick"; (3) once the box is down,
-    nothing."""
-    from tasktokens.envs.text import KICK
-
+    """The Strike finite-state machine, per env, as the reference code runs it (SPEC section 4):
+    (A) 2 m or farther from the box, walk at it, turning to face it at TURN_RATE (t+10 and far
+    tokens: pelvis and head, root velocity); (B) closer, every prior token hidden, the task token
+    alone drives the strike; (C) once the box is down, nothing. Text is off in every phase."""
     box = _t(task.box_position()[:, :2])
     to_box = box - ctx.bodies.pos[:, 0, :2]
     distance = to_box.norm(dim=-1)
@@ -299,7 +298,7 @@ def strike_prior(task, ctx: PriorState) -> Prior:
     frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
     frames.slots[:, NEAR_STEPS, PELVIS, ROTATION] = True
     frames.slots[:, NEAR_STEPS, HEAD, ROTATION] = True
-    return Prior(frames, prompt=KICK, prompt_on=~approach & ~down)
+    return Prior(frames, text_off=True)
 
 
 FAR_TARGET_TIME = (0.5, 2.0)  # s ahead: where pretraining puts the far (in-betweening) target
@@ -335,10 +334,10 @@ PRIOR_MODES = ("none", "jc", "text", "jc+text")
 class Priors:
     """Computes the ("prior", ...) entries of an env every step, for a priors mode of make_env.
 
-    "jc" fills the task's hand-made sparse targets (Long Jump has none: hidden targets) and lets a
-    finite-state machine prompt by itself (Strike's kick); "text" makes the text token visible
-    with the task's prompt ("a person is walking upright"; Reach: "a person reaches with its
-    right hand") wherever no prior prompt overrides it.
+    "jc" fills the task's hand-made sparse targets (Long Jump has none: hidden targets); "text"
+    makes the text token visible with the task's prompt ("a person is walking upright"; Reach:
+    "a person reaches with its right hand") wherever no prior prompt overrides it and the prior
+    does not turn text off (Strike's).
     """
 
     def __init__(self, env, mode: str) -> None:
@@ -369,6 +368,8 @@ class Priors:
             on = prior.prompt_on.unsqueeze(-1)
             text = torch.where(on, prompt, text)
             shown = shown | on
+        if prior.text_off:
+            shown = torch.zeros_like(shown)
         out = encode_targets(prior.frames, ctx, self.bodies)
         out[TEXT] = text * shown
         out[TEXT_MASK] = shown

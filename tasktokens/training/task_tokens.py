@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from tasktokens.names import METHODS
+from tasktokens.names import EVAL_METHODS, METHODS
 from tasktokens.checkpoints import check_run_dir, load_checkpoint
 from tasktokens.modules.frozen import load_slim_state_dict
 from tasktokens.envs import make_env
@@ -29,7 +29,6 @@ from tasktokens.training.plots import plot_runs
 from tasktokens.training.ppo import PPOConfig, train_ppo
 from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
 
-EVAL_METHODS = (*METHODS, "jc_only")
 EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
 # What a run is: resuming a checkpoint that differs in one of these would continue another run (the
 # BFM is checked by its hash when the actor loads).

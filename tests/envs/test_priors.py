@@ -147,9 +147,10 @@ def test_strike_finite_state_machine_phases():
     ctx = env._context(None)
     task.reward(ctx)  # measures the box
     out = env.priors(ctx)
-    assert out[P.TARGET_MASK].any(-1).tolist() == [True, False, False]
-    assert out[P.TEXT_MASK].squeeze(-1).tolist() == [False, True, False]
-    torch.testing.assert_close(out[P.TEXT][1], embed([KICK])[0])
+    assert out[P.TARGET_MASK].any(-1).tolist() == [True, False, False]  # near the box: the task token alone
+    assert not out[P.TEXT_MASK].any() and not out[P.TEXT].any()  # text off in every phase (the reference's)
+    with_text = _standing(StrikeTask(), n=3, priors="jc+text")
+    assert not with_text.priors(with_text._context(None))[P.TEXT_MASK].any()  # even in a text mode
     approach = P.strike_prior(task, P.PriorState.of(env)).frames
     to_box = approach.pos[0, 9, P.PELVIS, :2] - env.sim.bodies().pos[0, 0, :2]
     assert to_box[0] > 0 and abs(to_box[1]) < 1e-9  # walks straight at the box

@@ -9,6 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from tasktokens import keys
 from tasktokens.envs import HumanoidEnv, make_env
 from tasktokens.envs.tasks import DirectionTask, LongJumpTask, ReachTask, SteeringTask, StrikeTask
+from tasktokens.envs.tasks.common import WALK_STARTS
 from tasktokens.envs.tasks.direction import direction_reward
 from tasktokens.envs.tasks.segments import SegmentTracker
 
@@ -287,3 +288,10 @@ def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion
     assert twin.task.terminated(twin._context(None)).tolist() == [True, False]
     touching = twin.sim.sensordata[1, 6 * 15 :]
     assert touching[twin.body_index("right_hand")] > 0  # the fist does touch the box
+
+
+@pytest.mark.parametrize("task", ["direction", "steering", "reach", "strike", "long_jump"])
+def test_task_episodes_start_in_a_walk_or_turn_never_a_jump_kick_punch_or_spin(task):
+    env = make_env(task, 2, seed=0).base_env
+    assert sorted({n.removesuffix("_mirror") for n in env.motion.names}) == sorted(WALK_STARTS)
+    assert make_env("tracking", 1).base_env.motion.num_clips == 24  # tracking starts from any clip

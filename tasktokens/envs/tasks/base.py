@@ -55,6 +55,8 @@ class Task:
 
     name = "none"
     faces_forward = False  # episodes start facing +x (the env's random heading is not applied)
+    # Clips whose frames start the episodes of a "motion" reset (None: any clip of the library).
+    start_clips: tuple[str, ...] | None = None
 
     def edit_scene(self, spec: mujoco.MjSpec) -> None:
         """Add task bodies (boxes, markers) to the humanoid's scene before it is compiled."""

@@ -38,3 +38,10 @@ def task_spec(num_envs: int, goal_size: int) -> Composite:
         },
         shape=(n,),
     )
+
+
+# Where every task episode starts (SPEC section 4): a frame of a walk or turn clip (and their
+# mirrors), never a jump, kick, punch or spin frame, which is a fall the BFM cannot avoid. The
+# reference starts standing; our BFM cannot start from a stand yet.
+WALK_STARTS = ("walk", "walk_forward", "turn_left0", "turn_left1", "turn_right0", "turn_right1")
+

@@ -21,7 +21,7 @@ from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec, wrap_angle
+from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec, wrap_angle
 from tasktokens.envs.tasks.segments import SegmentTracker
 from tasktokens.envs.markers import arrow
 
@@ -48,6 +48,7 @@ def direction_reward(velocity: np.ndarray, direction: np.ndarray, speed: np.ndar
 
 class DirectionTask(Task):
     name = "direction"
+    start_clips = WALK_STARTS
     goal_text = "move along a target direction at a target speed (0 or 1.2-6 m/s), new every 199 steps"
     success_text = "after a 60-step grace, the speed along the target within +-20% at every step of the 199-step segment"
     grace_steps = GRACE_STEPS

@@ -20,7 +20,7 @@ from torchrl.data import Composite
 from tasktokens import keys
 from tasktokens.assets.humanoid import FOOT_BODIES, FOOT_GEOMS
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec
 
 LINE_X = 20.0
 GOAL_X = 30.0
@@ -31,6 +31,7 @@ SUCCESS_LENGTH = 1.5
 
 class LongJumpTask(Task):
     name = "long_jump"
+    start_clips = WALK_STARTS
     goal_text = "run 20 m down a 1 m corridor and jump past the take-off line"
     success_text = "a jump longer than 1.5 m past the line"
     faces_forward = True

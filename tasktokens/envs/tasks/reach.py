@@ -14,7 +14,7 @@ from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec
 from tasktokens.envs.tasks.segments import SegmentTracker
 from tasktokens.envs.markers import sphere
 
@@ -28,6 +28,7 @@ HAND = "right_hand"
 
 class ReachTask(Task):
     name = "reach"
+    start_clips = WALK_STARTS
     goal_text = "bring the right hand to a target point, new every 90-119 steps"
     success_text = "from step 60 after a change until the next, the hand within 0.2 m of the target"
 

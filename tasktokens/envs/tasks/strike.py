@@ -26,7 +26,7 @@ from torchrl.data import Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
-from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec
 
 BOX = "strike_target"
 BOX_HALF_SIZE = (0.2, 0.2, 0.9)
@@ -39,6 +39,7 @@ STRIKE_BODIES = ("right_hand", "right_lower_arm", "right_foot", "left_foot")
 
 class StrikeTask(Task):
     name = "strike"
+    start_clips = WALK_STARTS
     goal_text = "walk to a standing 0.4 x 0.4 x 1.8 m box 0.5-10 m away and knock it over"
     success_text = "the box down (its up axis > 78 deg from vertical) at the episode's end"
 

@@ -1,0 +1,180 @@
+"""The paper's table on our stack: task x method x seed cells at a fixed frame budget, then
+TABLE.md and one convergence plot per task.
+
+A cell is one run directory (root/task/method/seed<k>): `run_cell` trains it (resuming what a
+stopped session left) and evaluates its final policy on `EVAL_WINDOWS`+ windows into eval.json;
+a cell whose eval.json is of the asked budget is skipped. J.C.-only trains nothing: its cell is the
+evaluation alone. A cell that dies is recorded in cell.json with its error, and reported, not
+dropped. `aggregate` reads the cells back: success mean and std over seeds (the population std,
+as `tasktokens eval` reports it), the paper's figure beside it, frames and wall time, and the
+convergence claim as a ratio: the frames each method's mean eval curve needs to reach 90% of Task
+Tokens' final success, over the frames Task Tokens needs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from tasktokens.names import EVAL_METHODS
+from tasktokens.training.plots import plot_runs, read_runs
+
+LABELS = {"task_tokens": "Task Tokens (+J.C.)", "ppo": "PPO from scratch", "finetune": "full fine-tune",
+          "jc_only": "J.C. only"}
+# SPEC section 1: success (%) mean +- std over 5 seeds, ~120M frames; J.C. only has no std.
+PAPER = {
+    "reach": {"task_tokens": (94.88, 1.99), "jc_only": (24.77, None), "finetune": (93.70, 4.59), "ppo": (89.90, 3.25)},
+    "direction": {"task_tokens": (99.26, 0.79), "jc_only": (2.19, None), "finetune": (99.10, 1.29), "ppo": (97.74, 1.40)},
+    "steering": {"task_tokens": (88.69, 4.04), "jc_only": (3.83, None), "finetune": (87.44, 6.79), "ppo": (32.64, 40.21)},
+    "long_jump": {"task_tokens": (99.75, 0.57), "finetune": (47.36, 54.78), "ppo": (61.91, 52.26)},
+    "strike": {"task_tokens": (76.61, 3.49), "finetune": (83.07, 5.71), "ppo": (81.36, 1.41)},
+}
+EVAL_WINDOWS = 256
+CONVERGENCE_SHARE = 0.9
+
+
+@dataclass(frozen=True)
+class Cell:
+    task: str
+    method: str
+    seed: int
+
+    def run_dir(self, root: Path) -> Path:
+        return Path(root) / self.task / self.method / f"seed{self.seed}"
+
+
+def cells(tasks: list[str], methods: list[str], seeds: int, other_seeds: int) -> list[Cell]:
+    """Task Tokens and PPO with `seeds` seeds, fine-tune and J.C.-only with `other_seeds`."""
+    unknown = [m for m in methods if m not in EVAL_METHODS]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; the table's are {EVAL_METHODS}")
+    return [Cell(t, m, s) for t in tasks for m in methods
+            for s in range(seeds if m in ("task_tokens", "ppo") else other_seeds)]
+
+
+def _read_json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path | None = None,
+             eval_envs: int = EVAL_WINDOWS, progress: bool = True) -> dict:
+    """Train (or resume) and evaluate one cell; returns its eval.json record. Skipped when its
+    eval.json is already of `frames`; a failure is written to cell.json and returned."""
+    from tasktokens.training.task_eval import evaluate_task
+    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env, train_task
+
+    run_dir = cell.run_dir(root)
+    done = _read_json(run_dir / "eval.json")
+    budget = 0 if cell.method == "jc_only" else frames
+    if done.get("budget") == budget:
+        return done
+    run_dir.mkdir(parents=True, exist_ok=True)
+    record = _read_json(run_dir / "cell.json")
+    start = time.perf_counter()
+    try:
+        if cell.method != "jc_only":
+            config = replace(config, ppo=replace(config.ppo, total_frames=frames))
+            train_task(cell.task, cell.method, run_dir, config, bfm_path=bfm_path, seed=cell.seed, progress=progress)
+        checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
+        actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
+        result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed))
+    except Exception as e:  # reported in the table, not dropped
+        record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
+        (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
+        return record
+    record.update(status="done", wall_seconds=record.get("wall_seconds", 0.0) + time.perf_counter() - start)
+    (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
+    out = {**{k: float(v) for k, v in result.items()}, "budget": budget, "wall_seconds": record["wall_seconds"],
+           "task": cell.task, "method": cell.method, "seed": cell.seed}
+    (run_dir / "eval.json").write_text(json.dumps(out, indent=1))
+    return out
+
+
+def frames_to_reach(frames: list[float], curve: np.ndarray, level: float) -> float | None:
+    """The first logged frame count at which the (mean) curve reaches `level`, or None."""
+    reached = np.flatnonzero(np.asarray(curve) >= level)
+    return float(frames[reached[0]]) if reached.size else None
+
+
+def aggregate(root: Path, tasks: list[str], methods: list[str]) -> dict:
+    """Per task and method: seeds, success mean/std, windows, frames, wall time, failures, and the
+    frames-to-90%-of-Task-Tokens ratio."""
+    table: dict = {}
+    for task in tasks:
+        table[task] = {}
+        for method in methods:
+            dirs = sorted((Path(root) / task / method).glob("seed*"))
+            evals = [_read_json(d / "eval.json") for d in dirs]
+            done = [e for e in evals if "success_rate" in e]
+            died = [_read_json(d / "cell.json").get("error") for d, e in zip(dirs, evals) if "success_rate" not in e]
+            rates = np.array([e["success_rate"] for e in done])
+            table[task][method] = {
+                "seeds": len(done), "died": [d for d in died if d],
+                "success": float(rates.mean()) if done else None, "std": float(rates.std()) if done else None,
+                "windows": int(sum(e["windows"] for e in done)), "frames": max((e["budget"] for e in done), default=0),
+                "wall_minutes": float(np.mean([e["wall_seconds"] for e in done]) / 60) if done else None,
+                "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
+                "dirs": [str(d) for d, e in zip(dirs, evals) if "success_rate" in e],
+            }
+        _convergence(table[task])
+    return table
+
+
+def _convergence(rows: dict) -> None:
+    """Each method's frames to 90% of Task Tokens' final success, and their ratio to Task Tokens'."""
+    tt = rows.get("task_tokens")
+    if not tt or not tt["success"] or not tt["dirs"]:
+        return
+    level = CONVERGENCE_SHARE * tt["success"]
+    for row in rows.values():
+        if not row["dirs"]:
+            continue
+        frames, values = read_runs(row["dirs"], "eval_success_rate")
+        row["frames_to_90"] = frames_to_reach(frames, values.mean(0), level) if len(frames) else None
+    base = tt.get("frames_to_90")
+    for row in rows.values():
+        reached = row.get("frames_to_90")
+        row["convergence_ratio"] = reached / base if reached is not None and base else None
+
+
+def _percent(value: float | None, std: float | None = None) -> str:
+    if value is None:
+        return "-"
+    return f"{100 * value:.1f}" + (f" +- {100 * std:.1f}" if std is not None else "")
+
+
+def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> str:
+    paper_text = "-" if paper is None else f"{paper[0]:.1f}" + (f" +- {paper[1]:.1f}" if paper[1] else "")
+    wall = "-" if row["wall_minutes"] is None else f"{row['wall_minutes']:.0f}"
+    reached = "-" if row.get("frames_to_90") is None else f"{row['frames_to_90']:,.0f}"
+    ratio = "-" if row.get("convergence_ratio") is None else f"{row['convergence_ratio']:.2f}"
+    notes = "; ".join(f"a seed died: {d}" for d in row["died"])
+    return (f"| {LABELS[method]} | {row['seeds']} | {_percent(row['success'], row['std'])} | {paper_text} | "
+            f"{row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | {ratio} | "
+            f"{notes} |")
+
+
+def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
+    """TABLE.md: one section per task, one row per method; and <task>_convergence.png beside it."""
+    lines = ["# The paper's table on our stack", "",
+             f"Every figure: `{command}` (BFM: {bfm}). Success (%) over the cells' seeds (mean +- population "
+             f"std), {EVAL_WINDOWS}+ evaluation windows per seed; the paper's figure (5 seeds, ~120M frames) beside "
+             "it. Convergence: the frames a method's mean eval curve needs to reach 90% of Task Tokens' final "
+             "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached).", ""]
+    for task, rows in table.items():
+        lines += [f"## {task}", "", "| method | seeds | success (%) | paper (%) | windows | frames | wall (min, per seed) "
+                  "| fall rate | frames to 90% of TT | ratio | notes |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for method, row in rows.items():
+            lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
+        curves = {LABELS[m]: row["dirs"] for m, row in rows.items() if row["dirs"] and m != "jc_only"}
+        if curves:
+            plot_runs(curves, out.parent / f"{task}_convergence.png", title=f"{task}: eval success, seeds as a band")
+            lines += ["", f"![{task}]({task}_convergence.png)"]
+        lines.append("")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines))

@@ -1,0 +1,75 @@
+"""`tasktokens table`: cells resume and are skipped when done; the aggregate and its convergence
+ratio are right on hand-made cells."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tasktokens.checkpoints import load_checkpoint
+from tasktokens.training import table as tb
+from tasktokens.training.ppo import PPOConfig
+from tasktokens.training.task_tokens import TaskTokensConfig, train_task
+
+SMALL = TaskTokensConfig(num_envs=2, encoder_hidden=(16,), critic_hidden=(16,), mlp_hidden=(16,), eval_envs=1,
+                         eval_steps=40, ppo=PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1))
+
+
+def test_a_cell_resumes_what_a_stopped_session_left_and_a_done_cell_is_skipped(tmp_path):
+    cell = tb.Cell("direction", "ppo", 0)
+    run = cell.run_dir(tmp_path)
+    train_task("direction", "ppo", run, SMALL, seed=0, progress=False)  # a session stopped at 64 frames
+    record = tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False)
+    assert record["budget"] == 128 and record["windows"] >= 2 and 0 <= record["success_rate"] <= 1
+    assert load_checkpoint(run / "checkpoint.pt")["frames"] == 128  # it went on from 64, to the budget
+    stamp = (run / "checkpoint.pt").stat().st_mtime_ns
+    assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False) == record  # done: skipped
+    assert (run / "checkpoint.pt").stat().st_mtime_ns == stamp
+
+
+def test_a_jc_only_cell_evaluates_without_training(tmp_path, tiny_bfm_path):
+    record = tb.run_cell(tb.Cell("reach", "jc_only", 0), tmp_path, 10**6, SMALL, tiny_bfm_path, eval_envs=2,
+                         progress=False)
+    assert record["budget"] == 0 and record["method"] == "jc_only" and record["windows"] > 0
+    assert not (tmp_path / "reach" / "jc_only" / "seed0" / "checkpoint.pt").exists()
+
+
+def test_a_cell_that_dies_is_recorded_and_reported(tmp_path):
+    record = tb.run_cell(tb.Cell("direction", "task_tokens", 0), tmp_path, 64, SMALL, tmp_path / "no_bfm.pt",
+                         progress=False)
+    assert record["status"] == "died" and "no BFM checkpoint" in record["error"]
+    row = tb.aggregate(tmp_path, ["direction"], ["task_tokens"])["direction"]["task_tokens"]
+    assert row["seeds"] == 0 and "no BFM checkpoint" in row["died"][0]
+
+
+def _cell(root: Path, method: str, seed: int, success: float, curve: list[tuple[int, float]]) -> None:
+    run = tb.Cell("strike", method, seed).run_dir(root)
+    (run / "ppo" / "scalars").mkdir(parents=True)
+    (run / "eval.json").write_text(json.dumps({"success_rate": success, "windows": 256.0, "fall_rate": 0.1,
+                                               "budget": 400, "wall_seconds": 600.0}))
+    (run / "ppo" / "scalars" / "eval_success_rate.csv").write_text("".join(f"{f},{v}\n" for f, v in curve))
+
+
+def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
+    _cell(tmp_path, "task_tokens", 0, 0.5, [(100, 0.2), (200, 0.5), (400, 0.5)])
+    _cell(tmp_path, "task_tokens", 1, 0.7, [(100, 0.2), (200, 0.6), (400, 0.7)])  # mean curve 0.2, 0.55, 0.6
+    _cell(tmp_path, "ppo", 0, 0.6, [(100, 0.1), (200, 0.3), (400, 0.6)])
+    table = tb.aggregate(tmp_path, ["strike"], ["task_tokens", "ppo"])["strike"]
+    tt, ppo = table["task_tokens"], table["ppo"]
+    assert tt["success"] == pytest.approx(0.6) and tt["std"] == pytest.approx(0.1) and tt["seeds"] == 2
+    assert tt["windows"] == 512 and tt["wall_minutes"] == pytest.approx(10.0)
+    assert tt["frames_to_90"] == 200 and ppo["frames_to_90"] == 400  # 90% of 0.6 = 0.54
+    assert tt["convergence_ratio"] == pytest.approx(1.0) and ppo["convergence_ratio"] == pytest.approx(2.0)
+    out = tmp_path / "TABLE.md"
+    tb.write_table({"strike": table}, out, "tasktokens table --tasks strike", "tiny")
+    text = out.read_text()
+    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | 76.6 +- 3.5 | 512 | 400 | 10 |" in text
+    assert "| 400 | 2.00 |" in text and (tmp_path / "strike_convergence.png").exists()
+
+
+def test_cells_give_task_tokens_and_ppo_more_seeds():
+    cells = tb.cells(["reach"], ["task_tokens", "ppo", "finetune", "jc_only"], 3, 1)
+    assert [(c.method, c.seed) for c in cells] == [("task_tokens", 0), ("task_tokens", 1), ("task_tokens", 2),
+                                                    ("ppo", 0), ("ppo", 1), ("ppo", 2), ("finetune", 0), ("jc_only", 0)]
+    with pytest.raises(ValueError, match="unknown methods"):
+        tb.cells(["reach"], ["amp"], 1, 1)
