@@ -343,8 +343,10 @@ def _eval(args: argparse.Namespace) -> None:
                              f"the first was {kind[0]}/{kind[1]}")
         kind = (task, method)
         result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
+        averaged = (f" ({result['success_rate_1s']:.1%} under the 1 s averaged speed rule)"
+                    if "success_rate_1s" in result else "")
         print(f"{task} / {method}{f' ({checkpoint})' if len(args.checkpoint) > 1 else ''}: success "
-              f"{result['success_rate']:.1%} over {int(result['windows'])} windows, return "
+              f"{result['success_rate']:.1%}{averaged} over {int(result['windows'])} windows, return "
               f"{result['episode_return']:.1f}, task error {result['task_error']:.3f}, "
               f"fell in {result['fall_rate']:.1%} of the episodes")
         runs.append({"checkpoint": checkpoint, **result})

@@ -33,6 +33,10 @@ TASK = "task"
 TASK_GOAL = (TASK, "goal")
 SUCCESS = "success"  # a success window closed at this step, and succeeded...
 SUCCESS_VALID = "success_valid"  # ...where this is True (no window closed elsewhere)
+# Direction and Steering also close each window under a second, averaged rule (the speed over the
+# last second instead of every step's), beside the paper's: its result and validity.
+SUCCESS_1S = (TASK, "success_1s")
+SUCCESS_1S_VALID = (TASK, "success_1s_valid")
 TASK_ERROR = "task_error"  # the task's continuous error (speed error, hand distance, ...)
 
 # Prior tokens' raw inputs (sparse future targets, text); the layout is in envs/priors.py.

@@ -113,9 +113,12 @@ def aggregate(root: Path, tasks: list[str], methods: list[str]) -> dict:
             done = [e for e in evals if "success_rate" in e]
             died = [_read_json(d / "cell.json").get("error") for d, e in zip(dirs, evals) if "success_rate" not in e]
             rates = np.array([e["success_rate"] for e in done])
+            averaged = [e["success_rate_1s"] for e in done if "success_rate_1s" in e]
             table[task][method] = {
                 "seeds": len(done), "died": [d for d in died if d],
                 "success": float(rates.mean()) if done else None, "std": float(rates.std()) if done else None,
+                "success_1s": float(np.mean(averaged)) if averaged else None,
+                "std_1s": float(np.std(averaged)) if averaged else None,
                 "windows": int(sum(e["windows"] for e in done)), "frames": max((e["budget"] for e in done), default=0),
                 "wall_minutes": float(np.mean([e["wall_seconds"] for e in done]) / 60) if done else None,
                 "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
@@ -154,7 +157,8 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     reached = "-" if row.get("frames_to_90") is None else f"{row['frames_to_90']:,.0f}"
     ratio = "-" if row.get("convergence_ratio") is None else f"{row['convergence_ratio']:.2f}"
     notes = "; ".join(f"a seed died: {d}" for d in row["died"])
-    return (f"| {LABELS[method]} | {row['seeds']} | {_percent(row['success'], row['std'])} | {paper_text} | "
+    averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
+    return (f"| {LABELS[method]} | {row['seeds']} | {_percent(row['success'], row['std'])} | {averaged} | {paper_text} | "
             f"{row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | {ratio} | "
             f"{notes} |")
 
@@ -165,10 +169,13 @@ def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
              f"Every figure: `{command}` (BFM: {bfm}). Success (%) over the cells' seeds (mean +- population "
              f"std), {EVAL_WINDOWS}+ evaluation windows per seed; the paper's figure (5 seeds, ~120M frames) beside "
              "it. Convergence: the frames a method's mean eval curve needs to reach 90% of Task Tokens' final "
-             "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached).", ""]
+             "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached). Direction and "
+             "Steering also under our rule on the speed averaged over one second (the paper's rule is per step, "
+             "which no gait of the clips keeps inside +-20%).", ""]
     for task, rows in table.items():
-        lines += [f"## {task}", "", "| method | seeds | success (%) | paper (%) | windows | frames | wall (min, per seed) "
-                  "| fall rate | frames to 90% of TT | ratio | notes |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"## {task}", "", "| method | seeds | success (%) | 1 s averaged rule (%) | paper (%) | windows | "
+                  "frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio | notes |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for method, row in rows.items():
             lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
         curves = {LABELS[m]: row["dirs"] for m, row in rows.items() if row["dirs"] and m != "jc_only"}

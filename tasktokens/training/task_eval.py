@@ -32,6 +32,8 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     so their differences are the policy's, and match a fresh env made with that seed.
     `per_window` adds each counted window's task goal at its last step ("window_goals", (W, goal))
     and its outcome ("window_success", (W,) bool), to break the rate down by goal (e.g. speed).
+    Direction and Steering add "success_rate_1s": the same windows under the rule on the speed
+    averaged over the last second (ours, beside the paper's per-step rule).
     """
     base = env.base_env
     steps = steps if steps is not None else base.max_episode_steps
@@ -39,7 +41,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
         raise ValueError(f"steps must be >= 1, got {steps}")
     if seed is not None:
         env.set_seed(seed)
-    successes = windows = 0
+    successes = windows = successes_1s = windows_1s = 0
     returns, errors, goals, outcomes = [], [], [], []
     td = env.reset()
     first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
@@ -54,6 +56,10 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
             windows += int(valid.sum())
             success = nxt[keys.SUCCESS].squeeze(-1) & valid
             successes += int(success.sum())
+            if keys.SUCCESS_1S_VALID in nxt.keys(include_nested=True):  # Direction's and Steering's averaged rule
+                valid_1s = nxt[keys.SUCCESS_1S_VALID].squeeze(-1) & first
+                windows_1s += int(valid_1s.sum())
+                successes_1s += int((nxt[keys.SUCCESS_1S].squeeze(-1) & valid_1s).sum())
             if per_window:
                 goals.append(data[keys.TASK_GOAL][valid])
                 outcomes.append(success[valid])
@@ -70,6 +76,8 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
         "task_error": float(torch.cat(errors).mean()),
         "fall_rate": float(fell.float().mean()),
     }
+    if windows_1s:
+        result["success_rate_1s"] = successes_1s / windows_1s
     if per_window:
         result["window_goals"], result["window_success"] = torch.cat(goals), torch.cat(outcomes)
     return result

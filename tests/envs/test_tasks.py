@@ -295,3 +295,26 @@ def test_task_episodes_start_in_a_walk_or_turn_never_a_jump_kick_punch_or_spin(t
     env = make_env(task, 2, seed=0).base_env
     assert sorted({n.removesuffix("_mirror") for n in env.motion.names}) == sorted(WALK_STARTS)
     assert make_env("tracking", 1).base_env.motion.num_clips == 24  # tracking starts from any clip
+
+
+def test_direction_counts_each_window_under_the_paper_rule_and_the_one_second_average():
+    env = make_env("direction", 2, seed=0, eval=True)
+    base = env.base_env
+    task = base.task
+    td = env.reset()
+    task.set_goal(np.arange(2), np.zeros(2), np.full(2, 1.0))  # 1 m/s along +x, a fresh window
+    closed = []
+    for step in range(200):
+        # env 0 oscillates 0.7 <-> 1.3 m/s (outside +-20% at half the steps, 1.0 on average);
+        # env 1 holds 1.0 m/s: both by setting the root's position each step, zero action
+        speeds = np.array([0.7 if (step // 5) % 2 else 1.3, 1.0])
+        qpos = base.sim.qpos[:, : base.nq_humanoid].copy()
+        qpos[:, 0] = task.prev_root[:, 0] + speeds * task.dt
+        qpos[:, 1] = task.prev_root[:, 1]
+        base.sim.set_state(np.arange(2), qpos, base.sim.qvel[:, : base.nv_humanoid].copy())
+        out = env.step(td.set("action", torch.zeros(2, 28)))
+        td = out["next"]
+        if out["next", "success_valid"].any():
+            closed.append((out["next", "success"].squeeze(-1).tolist(),
+                           out["next", "task", "success_1s"].squeeze(-1).tolist()))
+    assert closed and closed[0] == ([False, True], [True, True])  # per step: only the steady env; averaged: both

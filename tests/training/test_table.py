@@ -63,7 +63,7 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     out = tmp_path / "TABLE.md"
     tb.write_table({"strike": table}, out, "tasktokens table --tasks strike", "tiny")
     text = out.read_text()
-    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | 76.6 +- 3.5 | 512 | 400 | 10 |" in text
+    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 512 | 400 | 10 |" in text
     assert "| 400 | 2.00 |" in text and (tmp_path / "strike_convergence.png").exists()
 
 

@@ -9,7 +9,9 @@ drew the 0.2 coin once per batch).
 Reward from the root's planar velocity v over the step: u = v . dir, e = (s* - u) / s* (s* - u
 when s* = 0), t = |v - u dir| (SPEC fix: the norm, not the sum of components); r = exp(-(10 e^2 +
 0.1 t^2)), and 0 when u < -0.5. Success per 199-step segment: after a 60-step grace period,
-|e| <= 0.2 at every step.
+|e| <= 0.2 at every step. Beside it, labelled as ours (("task", "success_1s")): the same rule on
+the velocity averaged over the last second (30 steps), since no gait of the clips keeps its
+per-step speed inside +-20% (benchmarks/direction_envelope.py).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from torchrl.data import Composite
+import torch
+from torchrl.data import Binary, Composite
 
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext, Task
@@ -33,6 +36,7 @@ SPEED_RANGE = (1.2, 6.0)
 SPEED_STEP = 0.3
 STOP_PROB = 0.05
 SPEED_TOLERANCE = 0.2
+AVERAGE_STEPS = 30  # one second: the window of the averaged rule
 MIN_TARGET_SPEED = 1e-6  # below it a target counts as "stand still": the error is absolute
 
 
@@ -58,6 +62,10 @@ class DirectionTask(Task):
         super().bind(env)
         n = self.num_envs
         self.tracker = SegmentTracker(n, self.grace_steps)
+        self.tracker_1s = SegmentTracker(n, self.grace_steps)  # the averaged rule's windows
+        self.recent_velocity = np.zeros((n, AVERAGE_STEPS, 2))  # the last second's planar velocities
+        self.speed_error_1s = np.zeros(n)
+        self.result_1s = (np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))
         self.angle = np.zeros(n)  # target direction, world yaw
         self.direction = np.zeros((n, 2))  # the same as a unit vector
         self.speed = np.zeros(n)
@@ -67,7 +75,10 @@ class DirectionTask(Task):
         self.head = env.body_index("head")
 
     def observation_spec(self) -> Composite:
-        return task_spec(self.num_envs, self.goal_size)
+        spec = task_spec(self.num_envs, self.goal_size)
+        spec[keys.SUCCESS_1S] = Binary(n=1, shape=(self.num_envs, 1), dtype=torch.bool)
+        spec[keys.SUCCESS_1S_VALID] = Binary(n=1, shape=(self.num_envs, 1), dtype=torch.bool)
+        return spec
 
     # ---------------------------------------------------------------- goals
     def _draw_goals(self, ids: np.ndarray, first: bool) -> None:
@@ -88,11 +99,14 @@ class DirectionTask(Task):
         self.direction[ids] = np.stack((np.cos(self.angle[ids]), np.sin(self.angle[ids])), axis=-1)
         self.speed[ids] = speed
         self.tracker.start(ids, SEGMENT_STEPS)
+        self.tracker_1s.start(ids, SEGMENT_STEPS)
 
     def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self._draw_goals(env_ids, first=True)
         self.prev_root[env_ids] = ctx.bodies.pos[env_ids, 0, :2]
         self.speed_error[env_ids] = 0.0
+        self.speed_error_1s[env_ids] = 0.0
+        self.recent_velocity[env_ids] = 0.0
 
     def _on_goal_change(self, ids: np.ndarray) -> None:
         self._draw_goals(ids, first=False)
@@ -103,13 +117,20 @@ class DirectionTask(Task):
         velocity = (root - self.prev_root) / self.dt
         self.prev_root = root.copy()
         reward, self.speed_error = direction_reward(velocity, self.direction, self.speed)
+        self.recent_velocity = np.roll(self.recent_velocity, -1, axis=1)
+        self.recent_velocity[:, -1] = velocity
+        _, self.speed_error_1s = direction_reward(self.recent_velocity.mean(1), self.direction, self.speed)
         return reward
 
     def success_condition(self, ctx: StepContext) -> np.ndarray:
         return np.abs(self.speed_error) <= SPEED_TOLERANCE
 
+    def success_condition_1s(self, ctx: StepContext) -> np.ndarray:
+        return np.abs(self.speed_error_1s) <= SPEED_TOLERANCE
+
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         success, valid, change = self.tracker.advance(self.success_condition(ctx), ended)
+        self.result_1s = self.tracker_1s.advance(self.success_condition_1s(ctx), ended)[:2]
         if change.size:
             self._on_goal_change(change)
         return success, valid
@@ -127,4 +148,6 @@ class DirectionTask(Task):
             keys.TASK_GOAL: self.goal(ctx).astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
             keys.TASK_ERROR: np.abs(self.speed_error).astype(np.float32)[:, None],
+            keys.SUCCESS_1S: self.result_1s[0][:, None],
+            keys.SUCCESS_1S_VALID: self.result_1s[1][:, None],
         }

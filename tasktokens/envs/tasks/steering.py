@@ -58,6 +58,9 @@ class SteeringTask(DirectionTask):
     def success_condition(self, ctx: StepContext) -> np.ndarray:
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)
 
+    def success_condition_1s(self, ctx: StepContext) -> np.ndarray:
+        return super().success_condition_1s(ctx) & (self.facing_error <= FACING_TOLERANCE)
+
     def markers(self, env_id: int) -> list:
         start = self.env.sim.xpos[env_id, 1] + [0.0, 0.0, 0.6]
         facing = arrow(start, [*self.facing_direction[env_id], 0.0], 0.8, (1.0, 0.6, 0.0, 1))
