@@ -328,6 +328,7 @@ def _eval(args: argparse.Namespace) -> None:
 
     import numpy as np
 
+    from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.task_eval import evaluate_task
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
@@ -335,6 +336,7 @@ def _eval(args: argparse.Namespace) -> None:
         raise ValueError("give CHECKPOINTs or --jc TASK, not both")
     if not (args.checkpoint or args.jc):
         raise ValueError("give a CHECKPOINT (of tasktokens train) or --jc TASK")
+    reference = NaturalnessReference()
     runs, kind = [], None
     for checkpoint in args.checkpoint or [None]:
         actor, task, method, priors = load_eval_policy(checkpoint, args.jc, args.bfm)
@@ -342,13 +344,14 @@ def _eval(args: argparse.Namespace) -> None:
             raise ValueError(f"evaluate one method's runs (seeds) together: {checkpoint} is {task}/{method}, "
                              f"the first was {kind[0]}/{kind[1]}")
         kind = (task, method)
-        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed))
+        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed), naturalness=reference)
         averaged = (f" ({result['success_rate_1s']:.1%} under the 1 s averaged speed rule)"
                     if "success_rate_1s" in result else "")
         print(f"{task} / {method}{f' ({checkpoint})' if len(args.checkpoint) > 1 else ''}: success "
               f"{result['success_rate']:.1%}{averaged} over {int(result['windows'])} windows, return "
               f"{result['episode_return']:.1f}, task error {result['task_error']:.3f}, "
-              f"fell in {result['fall_rate']:.1%} of the episodes")
+              f"fell in {result['fall_rate']:.1%} of the episodes, naturalness {result['naturalness']:.3f} "
+              "(distance to the clips' motion; 0: theirs)")
         runs.append({"checkpoint": checkpoint, **result})
     report = {"task": kind[0], "policy": kind[1]}
     if len(runs) == 1:

@@ -65,6 +65,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
              eval_envs: int = EVAL_WINDOWS, progress: bool = True) -> dict:
     """Train (or resume) and evaluate one cell; returns its eval.json record. Skipped when its
     eval.json is already of `frames`; a failure is written to cell.json and returned."""
+    from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.task_eval import evaluate_task
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env, train_task
 
@@ -82,7 +83,8 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
             train_task(cell.task, cell.method, run_dir, config, bfm_path=bfm_path, seed=cell.seed, progress=progress)
         checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
         actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
-        result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed))
+        result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed),
+                               naturalness=NaturalnessReference())
     except Exception as e:  # reported in the table, not dropped
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
         (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
@@ -122,6 +124,8 @@ def aggregate(root: Path, tasks: list[str], methods: list[str]) -> dict:
                 "windows": int(sum(e["windows"] for e in done)), "frames": max((e["budget"] for e in done), default=0),
                 "wall_minutes": float(np.mean([e["wall_seconds"] for e in done]) / 60) if done else None,
                 "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
+                "naturalness": float(np.mean([e["naturalness"] for e in done])) if done and all(
+                    "naturalness" in e for e in done) else None,
                 "dirs": [str(d) for d, e in zip(dirs, evals) if "success_rate" in e],
             }
         _convergence(table[task])
@@ -158,9 +162,10 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     ratio = "-" if row.get("convergence_ratio") is None else f"{row['convergence_ratio']:.2f}"
     notes = "; ".join(f"a seed died: {d}" for d in row["died"])
     averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
+    natural = "-" if row.get("naturalness") is None else f"{row['naturalness']:.3f}"
     return (f"| {LABELS[method]} | {row['seeds']} | {_percent(row['success'], row['std'])} | {averaged} | {paper_text} | "
-            f"{row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | {ratio} | "
-            f"{notes} |")
+            f"{natural} | {row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | "
+            f"{ratio} | {notes} |")
 
 
 def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
@@ -171,11 +176,13 @@ def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
              "it. Convergence: the frames a method's mean eval curve needs to reach 90% of Task Tokens' final "
              "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached). Direction and "
              "Steering also under our rule on the speed averaged over one second (the paper's rule is per step, "
-             "which no gait of the clips keeps inside +-20%).", ""]
+             "which no gait of the clips keeps inside +-20%). Naturalness: the mean distance of the evaluation's "
+             "motion to the nearest motion of the clips (training/naturalness.py; 0: the clips' own, lower is "
+             "more human-like).", ""]
     for task, rows in table.items():
-        lines += [f"## {task}", "", "| method | seeds | success (%) | 1 s averaged rule (%) | paper (%) | windows | "
-                  "frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio | notes |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"## {task}", "", "| method | seeds | success (%) | 1 s averaged rule (%) | paper (%) | naturalness "
+                  "| windows | frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio | notes |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for method, row in rows.items():
             lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
         curves = {LABELS[m]: row["dirs"] for m, row in rows.items() if row["dirs"] and m != "jc_only"}

@@ -22,7 +22,7 @@ EVAL_ENVS = 64
 
 @torch.no_grad()
 def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | None = None,
-                  per_window: bool = False) -> dict:
+                  per_window: bool = False, naturalness=None) -> dict:
     """Success rate, windows counted, mean episode return, mean task error and fall rate (the share
     of episodes in which the humanoid fell at some step) of `policy` on `env`.
 
@@ -33,7 +33,9 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     `per_window` adds each counted window's task goal at its last step ("window_goals", (W, goal))
     and its outcome ("window_success", (W,) bool), to break the rate down by goal (e.g. speed).
     Direction and Steering add "success_rate_1s": the same windows under the rule on the speed
-    averaged over the last second (ours, beside the paper's per-step rule).
+    averaged over the last second (ours, beside the paper's per-step rule). With `naturalness` (a
+    training.naturalness.NaturalnessReference), "naturalness" is the mean distance of the episodes'
+    motion to the nearest motion of the clips (0: the clips' own).
     """
     base = env.base_env
     steps = steps if steps is not None else base.max_episode_steps
@@ -42,7 +44,7 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     if seed is not None:
         env.set_seed(seed)
     successes = windows = successes_1s = windows_1s = 0
-    returns, errors, goals, outcomes = [], [], [], []
+    returns, errors, goals, outcomes, observations, observed = [], [], [], [], [], []
     td = env.reset()
     first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
     fell = torch.zeros(env.batch_size, dtype=torch.bool)
@@ -64,6 +66,9 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
                 goals.append(data[keys.TASK_GOAL][valid])
                 outcomes.append(success[valid])
             errors.append(nxt[keys.TASK_ERROR].squeeze(-1)[first])
+            if naturalness is not None:
+                observations.append(nxt[keys.OBSERVATION].cpu())
+                observed.append(first.cpu().clone())
             fell |= nxt[keys.FALLEN].squeeze(-1) & first
             done = nxt[keys.DONE].squeeze(-1) & first
             returns.append(nxt[keys.EPISODE_REWARD].squeeze(-1)[done])
@@ -78,6 +83,9 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     }
     if windows_1s:
         result["success_rate_1s"] = successes_1s / windows_1s
+    if naturalness is not None:
+        trajectory, alive = torch.stack(observations), torch.stack(observed)  # (T, N, 223), (T, N)
+        result["naturalness"] = naturalness.score([trajectory[alive[:, i], i] for i in range(alive.shape[1])])
     if per_window:
         result["window_goals"], result["window_success"] = torch.cat(goals), torch.cat(outcomes)
     return result

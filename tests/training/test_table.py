@@ -21,6 +21,7 @@ def test_a_cell_resumes_what_a_stopped_session_left_and_a_done_cell_is_skipped(t
     train_task("direction", "ppo", run, SMALL, seed=0, progress=False)  # a session stopped at 64 frames
     record = tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False)
     assert record["budget"] == 128 and record["windows"] >= 2 and 0 <= record["success_rate"] <= 1
+    assert record["naturalness"] > 0
     assert load_checkpoint(run / "checkpoint.pt")["frames"] == 128  # it went on from 64, to the budget
     stamp = (run / "checkpoint.pt").stat().st_mtime_ns
     assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False) == record  # done: skipped
@@ -46,7 +47,7 @@ def _cell(root: Path, method: str, seed: int, success: float, curve: list[tuple[
     run = tb.Cell("strike", method, seed).run_dir(root)
     (run / "ppo" / "scalars").mkdir(parents=True)
     (run / "eval.json").write_text(json.dumps({"success_rate": success, "windows": 256.0, "fall_rate": 0.1,
-                                               "budget": 400, "wall_seconds": 600.0}))
+                                               "budget": 400, "wall_seconds": 600.0, "naturalness": success}))
     (run / "ppo" / "scalars" / "eval_success_rate.csv").write_text("".join(f"{f},{v}\n" for f, v in curve))
 
 
@@ -63,7 +64,7 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     out = tmp_path / "TABLE.md"
     tb.write_table({"strike": table}, out, "tasktokens table --tasks strike", "tiny")
     text = out.read_text()
-    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 512 | 400 | 10 |" in text
+    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 0.600 | 512 | 400 | 10 |" in text
     assert "| 400 | 2.00 |" in text and (tmp_path / "strike_convergence.png").exists()
 
 
