@@ -79,3 +79,17 @@ def test_the_checker_finds_a_circle():
 
 def test_no_import_circle_in_the_package():
     assert cycles(import_graph()) == []
+
+
+def test_no_task_name_in_the_env_core_logic():
+    """The env core, the prior layout and make_env know no task by name: each task file holds
+    its goal, reward, termination, success and prior (a default argument may name one)."""
+    from tasktokens.envs.tasks import TASKS
+
+    for name in ("envs/priors.py", "envs/humanoid.py", "envs/factory.py"):
+        tree = ast.parse((PACKAGE / name).read_text())
+        defaults = {id(d) for node in ast.walk(tree) if isinstance(node, ast.arguments)
+                    for d in (*node.defaults, *node.kw_defaults) if d is not None}
+        strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+                   and id(n) not in defaults}
+        assert not strings & set(TASKS), (name, strings & set(TASKS))

@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torchrl.data import Binary, Composite, Unbounded
 
@@ -202,10 +201,6 @@ def _turn_toward(start: torch.Tensor, target: torch.Tensor, tau: torch.Tensor):
     return start + turn.sign() * TURN_RATE * turning, turning, turn.sign()
 
 
-def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
-    """When the far Reach target is due: max(steps_to_reach - 10, 3) steps ahead (reference rule)."""
-    return (steps_to_reach - NEAR_STEPS).clamp_min(3).double() * dt
-
 # Mean pelvis and head heights of our humanoid over the walk clip (tests/envs/test_priors.py).
 PELVIS_WALK_HEIGHT = 0.86
 HEAD_WALK_HEIGHT = 1.32
@@ -213,8 +208,6 @@ HEAD_WALK_HEIGHT = 1.32
 # fastest second. J.C.-only on Direction survives more 90-180 degree turns at 0.7 than at 1.0-2.5
 # (scratch checks) or at once (benchmarks/jc_survival.py).
 TURN_RATE = 0.7
-STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
-STRIKE_NEAR = 2.0  # m: closer than this the Strike prior hides every token (the task token strikes)
 
 
 @dataclass
@@ -230,128 +223,33 @@ class Prior:
     text_off: bool = False  # no text at all, whatever the priors mode (Strike, as the reference)
 
 
-def _t(array) -> torch.Tensor:
+def as_float64(array) -> torch.Tensor:
+    """A task's numpy goal arrays as the float64 tensors the prior geometry works in."""
     return torch.as_tensor(array, dtype=torch.float64)
 
 
-def direction_prior(task, ctx: PriorState) -> Prior:
-    """The pelvis walks toward the target direction at the target speed, turning to it at TURN_RATE:
-    near token t+10 (pelvis translation and rotation, root velocity) and the far token at t+1 s
-    (pelvis translation)."""
-    frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.angle), task.dt,
-                            {PELVIS: PELVIS_WALK_HEIGHT})
-    frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
-    frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
-    frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
-    frames.slots[:, NEAR_STEPS, PELVIS, TRANSLATION] = True
-    return Prior(frames)
-
-
-def steering_prior(task, ctx: PriorState) -> Prior:
-    """Walk straight along the target direction while turning to the target facing at TURN_RATE:
-    near tokens t+5..t+10 with root velocity and heading and the pelvis, and the far token with the
-    head facing the target."""
-    frames = walking_frames(ctx, _t(task.direction), _t(task.speed), _t(task.facing), task.dt,
-                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT}, arc=False)
-    near = slice(4, NEAR_STEPS)
-    frames.visible[:, near] = True
-    frames.visible[:, NEAR_STEPS] = True
-    frames.slots[:, near, PELVIS] = True
-    frames.slots[:, near, ROOT] = True
-    frames.slots[:, NEAR_STEPS, HEAD] = True
-    return Prior(frames)
-
-
-def reach_prior(task, ctx: PriorState) -> Prior:
-    """Only the far token: the right hand at the target, due when the grace period ends."""
-    from tasktokens.envs.tasks.reach import GRACE_STEPS
-
-    n = task.num_envs
-    frames = TargetFrames.hidden(n)
-    frames.time = default_times(n, dt=task.env.control_dt)
-    steps_to_reach = (GRACE_STEPS - torch.from_numpy(task.tracker.steps)).clamp_min(0)
-    frames.time[:, NEAR_STEPS] = far_time_for_reach(steps_to_reach, task.env.control_dt)
-    frames.pos[:, NEAR_STEPS, RIGHT_HAND] = _t(task.target)
-    frames.slots[:, NEAR_STEPS, RIGHT_HAND, TRANSLATION] = True
-    frames.visible[:, NEAR_STEPS] = True
-    return Prior(frames)
-
-
-def strike_prior(task, ctx: PriorState) -> Prior:
-    """The Strike finite-state machine, per env, as the reference code runs it (SPEC section 4):
-    (A) 2 m or farther from the box, walk at it, turning to face it at TURN_RATE (t+10 and far
-    tokens: pelvis and head, root velocity); (B) closer, every prior token hidden, the task token
-    alone drives the strike; (C) once the box is down, nothing. Text is off in every phase."""
-    box = _t(task.box_position()[:, :2])
-    to_box = box - ctx.bodies.pos[:, 0, :2]
-    distance = to_box.norm(dim=-1)
-    direction = to_box / distance.clamp_min(1e-6).unsqueeze(-1)
-    facing = torch.atan2(direction[:, 1], direction[:, 0])
-    speed = torch.full_like(distance, STRIKE_APPROACH_SPEED)
-    frames = walking_frames(ctx, direction, speed, facing, task.env.control_dt,
-                            {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
-    down = torch.from_numpy(task.box_down())
-    approach = (distance >= STRIKE_NEAR) & ~down
-    frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = approach.unsqueeze(-1)
-    frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
-    frames.slots[:, NEAR_STEPS - 1, HEAD] = True
-    frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
-    frames.slots[:, NEAR_STEPS, PELVIS, ROTATION] = True
-    frames.slots[:, NEAR_STEPS, HEAD, ROTATION] = True
-    return Prior(frames, text_off=True)
-
-
-FAR_TARGET_TIME = (0.5, 2.0)  # s ahead: where pretraining puts the far (in-betweening) target
-
-
-def tracking_prior(task, ctx: PriorState) -> Prior:
-    """The reference clip's own future: every conditionable body and the root entry at t+1..t+10
-    and at a far time U(0.5, 2) s ahead (held at the clip's end), all slots shown; distillation
-    hides them at random (training/masking.py)."""
-    n = task.num_envs
-    frames = TargetFrames.hidden(n)
-    dt = task.env.control_dt
-    far = task.uniform(n, *FAR_TARGET_TIME)
-    frames.time = default_times(n, dt=dt)
-    frames.time[:, NEAR_STEPS] = _t(far)
-    bodies = [task.env.body_index(b) for b in CONDITIONABLE_BODIES]
-    now = task.start_time + task.env.episode_step * dt
-    ref = {key: np.swapaxes(value, 0, 1) for key, value in task.references_at(now + frames.time.numpy().T).items()}
-    frames.pos[:] = _t(ref["pos"][:, :, bodies])
-    frames.rot[:] = _t(ref["rot"][:, :, bodies])
-    frames.root_vel[:] = _t(ref["lin_vel"][:, :, 0])
-    frames.root_yaw[:] = _t(np.arctan2(ref["rot"][:, :, 0, 1, 0], ref["rot"][:, :, 0, 0, 0]))
-    frames.slots[:] = True
-    frames.visible[:] = True
-    return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=task.label_embeddings())
-
-
-JOINT_PRIORS = {"direction": direction_prior, "steering": steering_prior, "reach": reach_prior,
-                "strike": strike_prior, "tracking": tracking_prior}
 PRIOR_MODES = ("none", "jc", "text", "jc+text")
 
 
 class Priors:
     """Computes the ("prior", ...) entries of an env every step, for a priors mode of make_env.
 
-    "jc" fills the task's hand-made sparse targets (Long Jump has none: hidden targets); "text"
-    makes the text token visible with the task's prompt ("a person is walking upright"; Reach:
-    "a person reaches with its right hand") wherever no prior prompt overrides it and the prior
-    does not turn text off (Strike's).
+    "jc" fills the task's hand-made sparse targets (`task.prior`; Long Jump has none: hidden
+    targets); "text" makes the text token visible with the task's `default_prompt` wherever no
+    prior prompt overrides it and the prior does not turn text off (Strike's).
     """
 
     def __init__(self, env, mode: str) -> None:
-        from tasktokens.envs.text import REACH, WALK_UPRIGHT, embed
+        from tasktokens.envs.text import embed
 
         if mode not in PRIOR_MODES:
             raise ValueError(f"priors must be one of {PRIOR_MODES}, got {mode!r}")
         self.env = env
         self.joints = "jc" in mode
         self.text = "text" in mode
-        self.builder = JOINT_PRIORS.get(env.task.name) if self.joints else None
         self.bodies = [env.body_index(b) for b in CONDITIONABLE_BODIES]
         self._embed = embed
-        self._default = embed([REACH if env.task.name == "reach" else WALK_UPRIGHT])
+        self._default = embed([env.task.default_prompt])
         self._prompts: dict[str, torch.Tensor] = {}
 
     def __call__(self, step) -> dict:
@@ -360,7 +258,8 @@ class Priors:
         n = self.env.num_envs
         text = self._default.expand(n, -1)
         shown = torch.full((n, 1), self.text)
-        prior = self.builder(self.env.task, ctx) if self.builder is not None else Prior(TargetFrames.hidden(n))
+        prior = self.env.task.prior(ctx) if self.joints else None
+        prior = prior if prior is not None else Prior(TargetFrames.hidden(n))
         if prior.prompt is not None or prior.text is not None:
             if prior.text is None and prior.prompt not in self._prompts:
                 self._prompts[prior.prompt] = self._embed([prior.prompt])

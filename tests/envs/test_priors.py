@@ -65,7 +65,7 @@ def test_direction_prior_walks_the_pelvis_along_the_target():
     env = _standing(DirectionTask())  # facing +x
     task = env.task
     task.set_goal(np.arange(3), [0.0, 0.0, 0.0], [1.0, 2.0, 0.0])
-    prior = P.direction_prior(task, P.PriorState.of(env))
+    prior = task.prior(P.PriorState.of(env))
     frames = prior.frames
     assert frames.visible[0].nonzero().squeeze(-1).tolist() == [9, 10]
     root = env.sim.bodies().pos[:, 0, :2]
@@ -85,7 +85,7 @@ def test_walking_prior_turns_toward_the_goal_at_the_turn_rate(heading):
     env = _standing(DirectionTask(), yaw=heading)
     turns, speeds = [math.pi / 2, -0.2, math.pi - 0.01], [2.0, 1.0, 1.5]
     env.task.set_goal(np.arange(3), [heading + t for t in turns], speeds)
-    frames = P.direction_prior(env.task, P.PriorState.of(env)).frames
+    frames = env.task.prior(P.PriorState.of(env)).frames
     root = env.sim.bodies().pos[:, 0, :2]
     for i, (turn, speed) in enumerate(zip(turns, speeds)):
         for token in (9, 10):
@@ -110,7 +110,7 @@ def test_steering_prior_walks_straight_and_turns_its_facing_at_the_turn_rate():
     task = env.task
     task.set_goal(np.arange(3), math.pi / 2, 1.5)  # walk to the left, sideways at first
     task.set_facing(np.arange(3), [0.5, math.pi / 2, 0.0])
-    frames = P.steering_prior(task, P.PriorState.of(env)).frames
+    frames = task.prior(P.PriorState.of(env)).frames
     assert frames.visible[0].nonzero().squeeze(-1).tolist() == [4, 5, 6, 7, 8, 9, 10]
     root = env.sim.bodies().pos[:, 0, :2]
     torch.testing.assert_close(frames.pos[:, 9, P.PELVIS, :2] - root, torch.tensor([[0.0, 1.5 / 3]] * 3, dtype=torch.float64),
@@ -130,7 +130,7 @@ def test_reach_prior_is_the_far_right_hand_target():
     env = _standing(ReachTask())
     task = env.task
     task.tracker.steps[:] = [0, 40, 58]
-    frames = P.reach_prior(task, P.PriorState.of(env)).frames
+    frames = task.prior(P.PriorState.of(env)).frames
     assert frames.visible.sum(-1).tolist() == [1, 1, 1] and frames.visible[:, 10].all()
     torch.testing.assert_close(frames.pos[:, 10, P.RIGHT_HAND], torch.from_numpy(task.target))
     torch.testing.assert_close(frames.time[:, 10], torch.tensor([50, 10, 3], dtype=torch.float64) / 30)
@@ -151,7 +151,7 @@ def test_strike_finite_state_machine_phases():
     assert not out[P.TEXT_MASK].any() and not out[P.TEXT].any()  # text off in every phase (the reference's)
     with_text = _standing(StrikeTask(), n=3, priors="jc+text")
     assert not with_text.priors(with_text._context(None))[P.TEXT_MASK].any()  # even in a text mode
-    approach = P.strike_prior(task, P.PriorState.of(env)).frames
+    approach = task.prior(P.PriorState.of(env)).frames
     to_box = approach.pos[0, 9, P.PELVIS, :2] - env.sim.bodies().pos[0, 0, :2]
     assert to_box[0] > 0 and abs(to_box[1]) < 1e-9  # walks straight at the box
 
@@ -198,7 +198,7 @@ def test_tracking_prior_is_the_reference_future(motion):
     env = make_env("tracking", 4, seed=0, priors="jc", motion=motion).base_env
     env.reset()
     task = env.task
-    frames = P.tracking_prior(task, P.PriorState.of(env)).frames
+    frames = task.prior(P.PriorState.of(env)).frames
     assert frames.visible.all() and frames.slots.all()
     ref = task._reference(1)
     pelvis = env.body_index("pelvis")

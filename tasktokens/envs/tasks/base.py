@@ -17,7 +17,9 @@ import numpy as np
 import torch
 from torchrl.data import Composite
 
+from tasktokens.envs.priors import Prior, PriorState
 from tasktokens.envs.sim import BodyState
+from tasktokens.envs.text import WALK_UPRIGHT
 
 if TYPE_CHECKING:
     from tasktokens.envs.humanoid import HumanoidEnv
@@ -57,6 +59,7 @@ class Task:
     faces_forward = False  # episodes start facing +x (the env's random heading is not applied)
     # Clips whose frames start the episodes of a "motion" reset (None: any clip of the library).
     start_clips: tuple[str, ...] | None = None
+    default_prompt = WALK_UPRIGHT  # the text token's prompt under a "text" priors mode
 
     def edit_scene(self, spec: mujoco.MjSpec) -> None:
         """Add task bodies (boxes, markers) to the humanoid's scene before it is compiled."""
@@ -112,6 +115,11 @@ class Task:
     def load_state_dict(self, state: dict) -> None:
         if state:
             raise ValueError(f"the {self.name} task keeps no state, got {sorted(state)}")
+
+    def prior(self, ctx: PriorState) -> Prior | None:
+        """The task's hand-made joint-conditioning prior (J.C.) for the current state: sparse
+        future targets (and optionally text); None: every target hidden."""
+        return None
 
     def markers(self, env_id: int) -> list:
         """Targets to draw when rendering env env_id: tasktokens.envs.markers tuples."""

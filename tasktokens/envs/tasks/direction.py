@@ -23,10 +23,21 @@ import torch
 from torchrl.data import Binary, Composite
 
 from tasktokens import keys
+from tasktokens.envs.markers import arrow
+from tasktokens.envs.priors import (
+    NEAR_STEPS,
+    PELVIS,
+    PELVIS_WALK_HEIGHT,
+    ROOT,
+    TRANSLATION,
+    Prior,
+    PriorState,
+    as_float64,
+    walking_frames,
+)
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec, wrap_angle
 from tasktokens.envs.tasks.segments import SegmentTracker
-from tasktokens.envs.markers import arrow
 
 SEGMENT_STEPS = 199
 GRACE_STEPS = 60
@@ -134,6 +145,18 @@ class DirectionTask(Task):
         if change.size:
             self._on_goal_change(change)
         return success, valid
+
+    def prior(self, ctx: PriorState) -> Prior:
+        """The pelvis walks toward the target direction at the target speed, turning to it at TURN_RATE:
+        near token t+10 (pelvis translation and rotation, root velocity) and the far token at t+1 s
+        (pelvis translation)."""
+        frames = walking_frames(ctx, as_float64(self.direction), as_float64(self.speed), as_float64(self.angle), self.dt,
+                                {PELVIS: PELVIS_WALK_HEIGHT})
+        frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
+        frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
+        frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+        frames.slots[:, NEAR_STEPS, PELVIS, TRANSLATION] = True
+        return Prior(frames)
 
     def markers(self, env_id: int) -> list:
         start = self.env.sim.xpos[env_id, 1] * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.05]

@@ -13,10 +13,21 @@ import torch
 from torchrl.data import Composite
 
 from tasktokens import keys
+from tasktokens.envs.markers import sphere
+from tasktokens.envs.priors import (
+    NEAR_STEPS,
+    RIGHT_HAND,
+    TRANSLATION,
+    Prior,
+    PriorState,
+    TargetFrames,
+    as_float64,
+    default_times,
+)
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec
 from tasktokens.envs.tasks.segments import SegmentTracker
-from tasktokens.envs.markers import sphere
+from tasktokens.envs.text import REACH
 
 SEGMENT_STEPS = (90, 119)
 GRACE_STEPS = 60
@@ -25,10 +36,15 @@ HEIGHT = (0.05, 1.6)
 TOLERANCE = 0.2
 HAND = "right_hand"
 
+def far_time_for_reach(steps_to_reach: torch.Tensor, dt: float) -> torch.Tensor:
+    """When the far Reach target is due: max(steps_to_reach - 10, 3) steps ahead (reference rule)."""
+    return (steps_to_reach - NEAR_STEPS).clamp_min(3).double() * dt
+
 
 class ReachTask(Task):
     name = "reach"
     start_clips = WALK_STARTS
+    default_prompt = REACH
     goal_text = "bring the right hand to a target point, new every 90-119 steps"
     success_text = "from step 60 after a change until the next, the hand within 0.2 m of the target"
 
@@ -69,6 +85,18 @@ class ReachTask(Task):
         if change.size:
             self._draw_targets(change, ctx)
         return success, valid
+
+    def prior(self, ctx: PriorState) -> Prior:
+        """Only the far token: the right hand at the target, due when the grace period ends."""
+        n = self.num_envs
+        frames = TargetFrames.hidden(n)
+        frames.time = default_times(n, dt=self.env.control_dt)
+        steps_to_reach = (GRACE_STEPS - torch.from_numpy(self.tracker.steps)).clamp_min(0)
+        frames.time[:, NEAR_STEPS] = far_time_for_reach(steps_to_reach, self.env.control_dt)
+        frames.pos[:, NEAR_STEPS, RIGHT_HAND] = as_float64(self.target)
+        frames.slots[:, NEAR_STEPS, RIGHT_HAND, TRANSLATION] = True
+        frames.visible[:, NEAR_STEPS] = True
+        return Prior(frames)
 
     def markers(self, env_id: int) -> list:
         return [sphere(self.target[env_id], 0.06, (1.0, 0.1, 0.1, 1))]

@@ -13,10 +13,22 @@ import math
 
 import numpy as np
 
+from tasktokens.envs.markers import arrow
+from tasktokens.envs.priors import (
+    HEAD,
+    HEAD_WALK_HEIGHT,
+    NEAR_STEPS,
+    PELVIS,
+    PELVIS_WALK_HEIGHT,
+    ROOT,
+    Prior,
+    PriorState,
+    as_float64,
+    walking_frames,
+)
 from tasktokens.envs.tasks.base import StepContext
 from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.tasks.direction import MAX_TURN, UNIFORM_PROB, DirectionTask
-from tasktokens.envs.markers import arrow
 
 FACING_TOLERANCE = math.radians(45.0)
 
@@ -60,6 +72,20 @@ class SteeringTask(DirectionTask):
 
     def success_condition_1s(self, ctx: StepContext) -> np.ndarray:
         return super().success_condition_1s(ctx) & (self.facing_error <= FACING_TOLERANCE)
+
+    def prior(self, ctx: PriorState) -> Prior:
+        """Walk straight along the target direction while turning to the target facing at TURN_RATE:
+        near tokens t+5..t+10 with root velocity and heading and the pelvis, and the far token with the
+        head facing the target."""
+        frames = walking_frames(ctx, as_float64(self.direction), as_float64(self.speed), as_float64(self.facing), self.dt,
+                                {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT}, arc=False)
+        near = slice(4, NEAR_STEPS)
+        frames.visible[:, near] = True
+        frames.visible[:, NEAR_STEPS] = True
+        frames.slots[:, near, PELVIS] = True
+        frames.slots[:, near, ROOT] = True
+        frames.slots[:, NEAR_STEPS, HEAD] = True
+        return Prior(frames)
 
     def markers(self, env_id: int) -> list:
         start = self.env.sim.xpos[env_id, 1] + [0.0, 0.0, 0.6]

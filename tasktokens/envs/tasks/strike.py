@@ -22,9 +22,24 @@ import math
 
 import mujoco
 import numpy as np
+import torch
 from torchrl.data import Composite
 
 from tasktokens import keys
+from tasktokens.envs.priors import (
+    HEAD,
+    HEAD_WALK_HEIGHT,
+    NEAR_STEPS,
+    PELVIS,
+    PELVIS_WALK_HEIGHT,
+    ROOT,
+    ROTATION,
+    TRANSLATION,
+    Prior,
+    PriorState,
+    as_float64,
+    walking_frames,
+)
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, WALK_STARTS, head_and_pelvis, task_spec
 
@@ -35,6 +50,9 @@ FAR, NEAR = (0.5, 10.0), (0.5, 1.5)
 NEAR_PROB = 0.5
 DOWN_COS = 0.2
 STRIKE_BODIES = ("right_hand", "right_lower_arm", "right_foot", "left_foot")
+
+STRIKE_APPROACH_SPEED = 1.0  # m/s, the Strike prior's walk toward the box
+STRIKE_NEAR = 2.0  # m: closer than this the Strike prior hides every token (the task token strikes)
 
 
 class StrikeTask(Task):
@@ -112,6 +130,29 @@ class StrikeTask(Task):
 
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return ended & self.box_down(), ended
+
+    def prior(self, ctx: PriorState) -> Prior:
+        """The Strike finite-state machine, per env, as the reference code runs it (SPEC section 4):
+        (A) 2 m or farther from the box, walk at it, turning to face it at TURN_RATE (t+10 and far
+        tokens: pelvis and head, root velocity); (B) closer, every prior token hidden, the task token
+        alone drives the strike; (C) once the box is down, nothing. Text is off in every phase."""
+        box = as_float64(self.box_position()[:, :2])
+        to_box = box - ctx.bodies.pos[:, 0, :2]
+        distance = to_box.norm(dim=-1)
+        direction = to_box / distance.clamp_min(1e-6).unsqueeze(-1)
+        facing = torch.atan2(direction[:, 1], direction[:, 0])
+        speed = torch.full_like(distance, STRIKE_APPROACH_SPEED)
+        frames = walking_frames(ctx, direction, speed, facing, self.env.control_dt,
+                                {PELVIS: PELVIS_WALK_HEIGHT, HEAD: HEAD_WALK_HEIGHT})
+        down = torch.from_numpy(self.box_down())
+        approach = (distance >= STRIKE_NEAR) & ~down
+        frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = approach.unsqueeze(-1)
+        frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
+        frames.slots[:, NEAR_STEPS - 1, HEAD] = True
+        frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+        frames.slots[:, NEAR_STEPS, PELVIS, ROTATION] = True
+        frames.slots[:, NEAR_STEPS, HEAD, ROTATION] = True
+        return Prior(frames, text_off=True)
 
     def observe(self, ctx: StepContext) -> dict:
         box_pos, box_rot = self.box_position(), self._box_rot

@@ -21,6 +21,15 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary
+from tasktokens.envs.priors import (
+    CONDITIONABLE_BODIES,
+    NEAR_STEPS,
+    Prior,
+    PriorState,
+    TargetFrames,
+    as_float64,
+    default_times,
+)
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
 
@@ -39,6 +48,8 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle (rad) between rotation matrices a and b (..., 3, 3)."""
     cos = (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
+
+FAR_TARGET_TIME = (0.5, 2.0)  # s ahead: where pretraining puts the far (in-betweening) target
 
 
 class TrackingTask(Task):
@@ -206,6 +217,27 @@ class TrackingTask(Task):
         dofs = self._actuated - 7
         target = ref["hinges"][:, dofs] + self._velocity_lead * ref["hinge_vel"][:, dofs]
         return (target - self._offset) / self._scale
+
+    def prior(self, ctx: PriorState) -> Prior:
+        """The reference clip's own future: every conditionable body and the root entry at t+1..t+10
+        and at a far time U(0.5, 2) s ahead (held at the clip's end), all slots shown; distillation
+        hides them at random (training/masking.py)."""
+        n = self.num_envs
+        frames = TargetFrames.hidden(n)
+        dt = self.env.control_dt
+        far = self.uniform(n, *FAR_TARGET_TIME)
+        frames.time = default_times(n, dt=dt)
+        frames.time[:, NEAR_STEPS] = as_float64(far)
+        bodies = [self.env.body_index(b) for b in CONDITIONABLE_BODIES]
+        now = self.start_time + self.env.episode_step * dt
+        ref = {key: np.swapaxes(value, 0, 1) for key, value in self.references_at(now + frames.time.numpy().T).items()}
+        frames.pos[:] = as_float64(ref["pos"][:, :, bodies])
+        frames.rot[:] = as_float64(ref["rot"][:, :, bodies])
+        frames.root_vel[:] = as_float64(ref["lin_vel"][:, :, 0])
+        frames.root_yaw[:] = as_float64(np.arctan2(ref["rot"][:, :, 0, 1, 0], ref["rot"][:, :, 0, 0, 0]))
+        frames.slots[:] = True
+        frames.visible[:] = True
+        return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=self.label_embeddings())
 
     def observe(self, ctx: StepContext) -> dict:
         b = ctx.bodies
