@@ -30,8 +30,7 @@ def tiny_bfm_path(tmp_path_factory):
     from tasktokens.modules import BFMConfig, BehaviorFoundationModel, save_bfm
 
     torch.manual_seed(0)
-    config = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                       posterior_hidden=(32,), decoder_hidden=(32,))
+    config = BFMConfig.tiny()
     path = tmp_path_factory.mktemp("bfm") / "tiny_bfm.pt"
     save_bfm(BehaviorFoundationModel(config), path)
     return path

@@ -207,10 +207,13 @@ class HumanoidEnv(EnvBase):
         self.sim.set_state(np.asarray(env_ids), qpos, qvel)
 
     def _context(self, action: np.ndarray | None) -> StepContext:
+        """The state every task hook reads: the root, its heading and the fall flag computed once."""
         bodies = self.sim.body_arrays()
         return StepContext(
             bodies=bodies,
+            root=bodies.pos[:, 0],
             heading=heading(bodies.rot),
+            fallen=self.fallen()[:, 0],
             qpos=self.sim.qpos,
             qvel=self.sim.qvel,
             action=action,
@@ -264,7 +267,8 @@ class HumanoidEnv(EnvBase):
             self.episode_step[ids] = 0
             self.task.reset(ids, self._context(None))
         flags = [np.zeros((self.num_envs, 1), dtype=bool) for _ in range(6)]  # separate: never aliased
-        return self._output(self._context(None), None, *flags[:4], self.fallen(), (flags[4], flags[5]))
+        ctx = self._context(None)
+        return self._output(ctx, None, *flags[:4], ctx.fallen[:, None], (flags[4], flags[5]))
 
     # ------------------------------------------------------------------ step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -290,11 +294,12 @@ class HumanoidEnv(EnvBase):
             self.sim.set_state(failed, stand, np.zeros((failed.size, self.nv_humanoid)))
         self.episode_step += 1
         ctx = self._context(a)
+        self.task.after_step(ctx)  # the step's quantities, once; the hooks below only read them
         reward = np.asarray(self.task.reward(ctx), dtype=np.float32).reshape(self.num_envs, 1)
         if failed.size:
             reward[failed] = 0.0
         terminated = invalid_physics | self.task.terminated(ctx).reshape(self.num_envs, 1)
-        fallen = self.fallen()
+        fallen = ctx.fallen[:, None]
         if self.terminate_on_fall:
             terminated = terminated | fallen
         truncated = self.task.truncated(ctx).reshape(self.num_envs, 1)

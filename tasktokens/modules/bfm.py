@@ -74,6 +74,12 @@ class BFMConfig:
                          posterior_hidden=(1024, 1024, 1024), decoder_hidden=(1024, 1024, 1024))
 
     @staticmethod
+    def tiny() -> "BFMConfig":
+        """A BFM small enough for tests and smoke runs (d 16, 1 layer): the same graph, seconds to build."""
+        return BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
+                         posterior_hidden=(32,), decoder_hidden=(32,))
+
+    @staticmethod
     def from_dict(d: dict) -> "BFMConfig":
         known = {f.name for f in fields(BFMConfig)}
         unknown = set(d) - known

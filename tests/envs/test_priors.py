@@ -145,6 +145,7 @@ def test_strike_finite_state_machine_phases():
         env.sim.qpos[i, adr : adr + 7] = [x, 0.0, 0.9, math.cos(t / 2), math.sin(t / 2), 0, 0]
     env.sim.forward(np.arange(3))
     ctx = env._context(None)
+    task.after_step(ctx)
     task.reward(ctx)  # measures the box
     out = env.priors(ctx)
     assert out[P.TARGET_MASK].any(-1).tolist() == [True, False, False]  # near the box: the task token alone

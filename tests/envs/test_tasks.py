@@ -81,6 +81,7 @@ def _run_segment(env, set_pose, steps):
     for _ in range(steps):
         set_pose(env)
         ctx = env._context(np.zeros((env.num_envs, 28)))
+        task.after_step(ctx)
         task.reward(ctx)
         success, valid = task.update(ctx, np.zeros(env.num_envs, dtype=bool))
         if valid.any():
@@ -131,7 +132,9 @@ def test_reach_success_at_19_and_21_cm():
     env.set_state(np.arange(2), np.tile(env.model.qpos0, (2, 1)), np.zeros((2, 34)))
     hand_pos = env.sim.body_arrays().pos[:, hand].copy()
     task.target[:] = hand_pos + [[0.19, 0.0, 0.0], [0.21, 0.0, 0.0]]
-    reward = task.reward(env._context(None))
+    ctx = env._context(None)
+    task.after_step(ctx)
+    reward = task.reward(ctx)
     assert reward.tolist() == pytest.approx([math.exp(-4 * 0.19**2), math.exp(-4 * 0.21**2)], rel=1e-4)
     success, valid = _run_segment(env, lambda e: None, 100)  # the pose held still for a whole target
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
@@ -186,6 +189,7 @@ def test_long_jump_success_at_1_6_vs_1_4_m():
     task = env.task
     _jump_landing(env, [1.6, 1.4])
     ctx = env._context(np.zeros((2, 28)))
+    task.after_step(ctx)
     reward = task.reward(ctx)
     ended = task.terminated(ctx)
     assert ended.tolist() == [True, True]  # landing ends the episode
@@ -203,6 +207,7 @@ def test_long_jump_corridor_and_no_landing_before_the_line():
     qpos[1, 1] = 0.6  # outside the 1 m corridor
     env.set_state(np.arange(2), qpos, np.zeros((2, 34)))
     ctx = env._context(np.zeros((2, 28)))
+    task.after_step(ctx)
     task.reward(ctx)
     assert task.terminated(ctx).tolist() == [False, True]
     success, valid = task.update(ctx, task.terminated(ctx))
@@ -231,6 +236,7 @@ def test_strike_success_when_tipped_80_not_70_degrees():
     task = env.task
     _tip_box(env, [80.0, 70.0])
     ctx = env._context(np.zeros((2, 28)))
+    task.after_step(ctx)
     reward = task.reward(ctx)
     assert not task.terminated(ctx).any()
     success, valid = task.update(ctx, np.ones(2, dtype=bool))
@@ -247,10 +253,13 @@ def test_strike_success_is_the_box_down_at_the_end_and_ends_evaluation_episodes(
         env = _env(StrikeTask(), success_termination=success_termination)
         _tip_box(env, [80.0, 70.0])
         ctx = env._context(np.zeros((2, 28)))
+        env.task.after_step(ctx)
         env.task.reward(ctx)
         assert env.task.terminated(ctx).tolist() == [success_termination, False]
     env.fall_height = 5.0  # every body is below it: both humanoids have fallen
-    assert env.task.terminated(ctx).all()
+    ctx = env._context(np.zeros((2, 28)))  # the step's context says so (ctx.fallen), read by every hook
+    env.task.after_step(ctx)
+    assert ctx.fallen.all() and env.task.terminated(ctx).all()
     success, valid = env.task.update(ctx, np.ones(2, dtype=bool))
     assert valid.tolist() == [True, True] and success.tolist() == [True, False]
 
@@ -285,7 +294,9 @@ def test_strike_box_is_placed_per_env_and_terminates_on_a_forbidden_touch(motion
     twin.sim.qpos[1, box : box + 7] = [hand[0] + 0.23, hand[1], 0.9, 1, 0, 0, 0]  # at the fist: allowed
     twin.sim.forward(np.arange(2))
     twin.sim.step(1)
-    assert twin.task.terminated(twin._context(None)).tolist() == [True, False]
+    ctx = twin._context(None)
+    twin.task.after_step(ctx)
+    assert twin.task.terminated(ctx).tolist() == [True, False]
     touching = twin.sim.sensordata[1, 6 * 15 :]
     assert touching[twin.body_index("right_hand")] > 0  # the fist does touch the box
 

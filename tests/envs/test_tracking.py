@@ -29,6 +29,7 @@ def test_starts_on_the_reference_and_scores_the_full_reward_there(motion):
     qpos, qvel = _put_on_reference(env)
     np.testing.assert_allclose(env.sim.qpos[:, :35], qpos)
     ctx = env._context(np.zeros((3, 28)))
+    env.task.after_step(ctx)
     reward = env.task.reward(ctx)
     np.testing.assert_allclose(reward, 1.2, atol=1e-3)  # the five terms' weights sum to 1.2
     assert not env.task.terminated(ctx).any() and env.task.error.max() < 2e-3  # frames are interpolated
@@ -40,6 +41,7 @@ def test_drifting_a_body_terminates(motion):
     qpos[1, 0] += DRIFT + 0.05
     env.set_state(np.arange(3), qpos, qvel)
     ctx = env._context(np.zeros((3, 28)))
+    env.task.after_step(ctx)
     env.task.reward(ctx)
     assert env.task.terminated(ctx).tolist() == [False, True, False]
 
@@ -70,6 +72,7 @@ def test_episode_ends_with_the_clip(motion):
     task.drifted[:] = False
     ctx = env.base_env._context(np.zeros((2, 28)))
     env.base_env.episode_step[:] = 2
+    task.after_step(ctx)
     task.reward(ctx)
     assert task.clip_over.all()
     task.drifted[:] = [False, True]

@@ -5,8 +5,7 @@ from tasktokens.envs import make_env
 from tasktokens.modules.actors import make_critic, make_finetune_actor, make_task_token_actor
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
 
-TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                 posterior_hidden=(32,), decoder_hidden=(32,))
+TINY = BFMConfig.tiny()
 
 
 @pytest.mark.parametrize("priors", ["none", "jc"])

@@ -5,8 +5,7 @@ from tasktokens.modules.actors import make_critic, make_task_token_actor
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
 from tasktokens.objectives import make_gae, make_ppo_loss
 
-TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                 posterior_hidden=(32,), decoder_hidden=(32,))
+TINY = BFMConfig.tiny()
 
 
 def _setup(motion):

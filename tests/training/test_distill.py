@@ -7,8 +7,7 @@ from tasktokens.modules.expert import make_tracking_expert
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient, kl_residual
 from tasktokens.training.distill import DistillConfig, distill, rollout_action, student_mean, unmasked_future
 
-TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                 posterior_hidden=(32,), decoder_hidden=(32,))
+TINY = BFMConfig.tiny()
 
 
 def test_kl_is_zero_for_a_residual_of_nothing_and_grows_with_it():

@@ -8,8 +8,7 @@ from tasktokens.envs.tasks.tracking import TrackingTask
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, load_bfm
 from tasktokens.training.evaluate import bfm_policy, evaluate_tracking, summary, zero_shot_walk
 
-TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                 posterior_hidden=(32,), decoder_hidden=(32,))
+TINY = BFMConfig.tiny()
 
 
 @pytest.fixture(scope="module")

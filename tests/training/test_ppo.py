@@ -148,8 +148,7 @@ def test_task_token_checkpoints_are_slim_and_tied_to_their_bfm(motion, tmp_path)
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
     from tasktokens.objectives import make_ppo_loss
 
-    tiny = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                     posterior_hidden=(32,), decoder_hidden=(32,))
+    tiny = BFMConfig.tiny()
     env = make_env("direction", 4, seed=0, motion=motion)
 
     def parts(seed):

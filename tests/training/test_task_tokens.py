@@ -11,8 +11,7 @@ from tasktokens.training.ppo import PPOConfig
 from tasktokens.training.task_tokens import (TaskTokensConfig, load_eval_policy, load_policy, make_networks,
                                              train_task)
 
-TINY = BFMConfig(width=16, layers=1, heads=2, ffn=32, token_hidden=(16,), prior_hidden=(16,),
-                 posterior_hidden=(32,), decoder_hidden=(32,))
+TINY = BFMConfig.tiny()
 SMALL = TaskTokensConfig(num_envs=4, encoder_hidden=(16,), critic_hidden=(16,), mlp_hidden=(16,), eval_envs=2,
                          eval_steps=70,
                          ppo=PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1))

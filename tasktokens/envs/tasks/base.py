@@ -30,7 +30,9 @@ class StepContext:
     """What a task sees after a physics step (or after a reset); numpy views, float64."""
 
     bodies: BodyState  # world-frame body kinematics, (N, bodies, ...)
+    root: np.ndarray  # the root body's position, (N, 3)
     heading: np.ndarray  # root yaw, (N,)
+    fallen: np.ndarray  # (N,) bool: a body other than the feet is below the env's fall height
     qpos: np.ndarray  # (N, nq)
     qvel: np.ndarray  # (N, nv)
     action: np.ndarray | None  # the applied action in [-1, 1], (N, nu); None at reset
@@ -52,7 +54,9 @@ class StepContext:
 class Task:
     """Base class: a task with no goal, no reward and no termination of its own.
 
-    Subclasses override what they need. `bind` is called once by the env, before any reset.
+    Subclasses override what they need. `bind` is called once by the env, before any reset. Per
+    step the env calls after_step, then reward, terminated, truncated, update, and observe (and
+    the prior) on the same StepContext.
     """
 
     name = "none"
@@ -90,12 +94,17 @@ class Task:
     def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         """Start new episodes in envs env_ids (sample goals)."""
 
+    def after_step(self, ctx: StepContext) -> None:
+        """Compute the step's quantities once (speeds, errors, the box's tilt, a landing), right
+        after the physics step: reward, terminated, update, observe and prior only read them, so
+        no hook depends on another having run first (dm_control's after_step)."""
+
     def observe(self, ctx: StepContext) -> dict:
         """Task entries of the observation (numpy, float32), keyed as in observation_spec."""
         return {}
 
     def reward(self, ctx: StepContext) -> np.ndarray:
-        """(N,) reward of the step that led to ctx."""
+        """(N,) reward of the step that led to ctx, from the quantities after_step computed."""
         return np.zeros(self.num_envs)
 
     def terminated(self, ctx: StepContext) -> np.ndarray:

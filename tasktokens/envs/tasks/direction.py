@@ -114,7 +114,7 @@ class DirectionTask(Task):
 
     def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self._draw_goals(env_ids, first=True)
-        self.prev_root[env_ids] = ctx.bodies.pos[env_ids, 0, :2]
+        self.prev_root[env_ids] = ctx.root[env_ids, :2]
         self.speed_error[env_ids] = 0.0
         self.speed_error_1s[env_ids] = 0.0
         self.recent_velocity[env_ids] = 0.0
@@ -123,15 +123,16 @@ class DirectionTask(Task):
         self._draw_goals(ids, first=False)
 
     # --------------------------------------------------------- per step
-    def reward(self, ctx: StepContext) -> np.ndarray:
-        root = ctx.bodies.pos[:, 0, :2]
-        velocity = (root - self.prev_root) / self.dt
-        self.prev_root = root.copy()
-        reward, self.speed_error = direction_reward(velocity, self.direction, self.speed)
+    def after_step(self, ctx: StepContext) -> None:
+        velocity = (ctx.root[:, :2] - self.prev_root) / self.dt
+        self.prev_root = ctx.root[:, :2].copy()
+        self.direction_reward, self.speed_error = direction_reward(velocity, self.direction, self.speed)
         self.recent_velocity = np.roll(self.recent_velocity, -1, axis=1)
         self.recent_velocity[:, -1] = velocity
         _, self.speed_error_1s = direction_reward(self.recent_velocity.mean(1), self.direction, self.speed)
-        return reward
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        return self.direction_reward
 
     def success_condition(self, ctx: StepContext) -> np.ndarray:
         return np.abs(self.speed_error) <= SPEED_TOLERANCE

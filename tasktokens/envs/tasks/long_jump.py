@@ -62,27 +62,28 @@ class LongJumpTask(Task):
         return task_spec(self.num_envs, 4)
 
     def _distance(self, ctx: StepContext) -> np.ndarray:
-        root = ctx.bodies.pos[:, 0]
-        return np.hypot(GOAL_X - root[:, 0], root[:, 1])
+        return np.hypot(GOAL_X - ctx.root[:, 0], ctx.root[:, 1])
 
     def reset(self, env_ids: np.ndarray, ctx: StepContext) -> None:
         self.prev_distance[env_ids] = self._distance(ctx)[env_ids]
         self.jump_length[env_ids] = 0.0
         self.landed[env_ids] = False
 
-    def reward(self, ctx: StepContext) -> np.ndarray:
+    def after_step(self, ctx: StepContext) -> None:
         pos = ctx.bodies.pos
         distance = self._distance(ctx)
-        progress = np.clip(self.prev_distance - distance, 0.0, 1.0)
+        self.progress = np.clip(self.prev_distance - distance, 0.0, 1.0)
         self.prev_distance = distance
-        past_line = (pos[:, self.feet, 0] > LINE_X).any(-1)
+        self.past_line = (pos[:, self.feet, 0] > LINE_X).any(-1)
         touching = self.sim.lowest_box_corner(self.foot_geoms) < CONTACT_HEIGHT
-        landing = past_line & touching & ~self.landed
-        self.jump_length = np.where(landing, pos[:, :, 0].mean(-1) - LINE_X, self.jump_length)
-        self.landed |= landing
-        self.left_corridor = np.abs(pos[:, 0, 1]) > CORRIDOR_HALF_WIDTH
-        reward = progress + 0.01 * ctx.bodies.lin_vel[:, 0, 0] + 0.1 * pos[:, 0, 2] * past_line
-        return reward + 30.0 * self.jump_length * landing
+        self.landing = self.past_line & touching & ~self.landed
+        self.jump_length = np.where(self.landing, pos[:, :, 0].mean(-1) - LINE_X, self.jump_length)
+        self.landed |= self.landing
+        self.left_corridor = np.abs(ctx.root[:, 1]) > CORRIDOR_HALF_WIDTH
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        reward = self.progress + 0.01 * ctx.bodies.lin_vel[:, 0, 0] + 0.1 * ctx.root[:, 2] * self.past_line
+        return reward + 30.0 * self.jump_length * self.landing
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
         return self.landed | self.left_corridor
@@ -91,7 +92,7 @@ class LongJumpTask(Task):
         return ended & self.landed & (self.jump_length > SUCCESS_LENGTH), ended
 
     def observe(self, ctx: StepContext) -> dict:
-        root = ctx.bodies.pos[:, 0]
+        root = ctx.root
         to_goal = np.stack((GOAL_X - root[:, 0], -root[:, 1], -root[:, 2]), -1)
         goal = np.concatenate((ctx.to_heading_frame(to_goal), (LINE_X - root[:, 0])[:, None]), -1)
         return {

@@ -76,8 +76,10 @@ class ReachTask(Task):
         self._draw_targets(env_ids, ctx)
         self.distance[env_ids] = self._hand_distance(ctx)[env_ids]
 
-    def reward(self, ctx: StepContext) -> np.ndarray:
+    def after_step(self, ctx: StepContext) -> None:
         self.distance = self._hand_distance(ctx)
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
         return np.exp(-4 * self.distance**2)
 
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +108,7 @@ class ReachTask(Task):
 
     def observe(self, ctx: StepContext) -> dict:
         return {
-            keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.bodies.pos[:, 0]).astype(np.float32),
+            keys.TASK_GOAL: ctx.to_heading_frame(self.target - ctx.root).astype(np.float32),
             TASK_BODY_POS: head_and_pelvis(ctx, self.head),
             keys.TASK_ERROR: self.distance.astype(np.float32)[:, None],
         }

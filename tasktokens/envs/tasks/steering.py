@@ -62,10 +62,12 @@ class SteeringTask(DirectionTask):
         super().reset(env_ids, ctx)
         self.facing_error[env_ids] = 0.0
 
-    def reward(self, ctx: StepContext) -> np.ndarray:
-        r_direction = super().reward(ctx)
+    def after_step(self, ctx: StepContext) -> None:
+        super().after_step(ctx)
         self.facing_error = np.abs(wrap_angle(ctx.heading - self.facing))
-        return 0.7 * r_direction + 0.3 * np.maximum(np.cos(self.facing_error), 0.0)
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        return 0.7 * super().reward(ctx) + 0.3 * np.maximum(np.cos(self.facing_error), 0.0)
 
     def success_condition(self, ctx: StepContext) -> np.ndarray:
         return super().success_condition(ctx) & (self.facing_error <= FACING_TOLERANCE)

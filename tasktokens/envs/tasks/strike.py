@@ -100,7 +100,7 @@ class StrikeTask(Task):
         near = self.rand(n) < NEAR_PROB
         distance = np.where(near, self.uniform(n, *NEAR), self.uniform(n, *FAR))
         angle, yaw = self.uniform(n, -math.pi, math.pi), self.uniform(n, -math.pi, math.pi)
-        root = ctx.bodies.pos[env_ids, 0]
+        root = ctx.root[env_ids]
         pose = np.stack((root[:, 0] + distance * np.cos(angle), root[:, 1] + distance * np.sin(angle),
                          np.full(n, BOX_HALF_SIZE[2]), np.cos(yaw / 2), np.zeros(n), np.zeros(n), np.sin(yaw / 2)), -1)
         self.sim.qpos[env_ids, self.qpos_adr : self.qpos_adr + 7] = pose
@@ -111,21 +111,24 @@ class StrikeTask(Task):
     def box_position(self) -> np.ndarray:
         return self.sim.xpos[:, self.box_body]
 
-    def reward(self, ctx: StepContext) -> np.ndarray:
+    def after_step(self, ctx: StepContext) -> None:
         self.up_cos = self._box_rot[:, 2, 2].copy()
-        to_box = self.box_position()[:, :2] - ctx.bodies.pos[:, 0, :2]
+        to_box = self.box_position()[:, :2] - ctx.root[:, :2]
         toward = to_box / np.maximum(np.linalg.norm(to_box, axis=-1, keepdims=True), 1e-6)
         u = (ctx.bodies.lin_vel[:, 0, :2] * toward).sum(-1)
-        approach = np.where(u > 0, np.exp(-4 * np.maximum(1 - u, 0) ** 2), 0.0)
-        reward = 0.6 * np.maximum(1 - self.up_cos, 0) + 0.4 * approach
+        self.approach = np.where(u > 0, np.exp(-4 * np.maximum(1 - u, 0) ** 2), 0.0)
+        self.hit = (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)  # by a non-strike body
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        reward = 0.6 * np.maximum(1 - self.up_cos, 0) + 0.4 * self.approach
         return np.where(self.box_down(), 1.0, reward)
 
     def box_down(self) -> np.ndarray:
-        """(N,) bool: the box's up axis is more than ~78 degrees from vertical, as of this step's reward()."""
+        """(N,) bool: the box's up axis is more than ~78 degrees from vertical, as of this step's after_step()."""
         return self.up_cos < DOWN_COS
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
-        ends = self.env.fallen()[:, 0] | (self.sim.sensordata[:, self._forbidden_adr] > 0).any(axis=1)
+        ends = ctx.fallen | self.hit
         return ends | self.box_down() if self.env.success_termination else ends
 
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +159,7 @@ class StrikeTask(Task):
 
     def observe(self, ctx: StepContext) -> dict:
         box_pos, box_rot = self.box_position(), self._box_rot
-        rel = np.concatenate((box_pos[:, :2] - ctx.bodies.pos[:, 0, :2], box_pos[:, 2:]), -1)
+        rel = np.concatenate((box_pos[:, :2] - ctx.root[:, :2], box_pos[:, 2:]), -1)
         qvel = self.sim.qvel[:, self.qvel_adr : self.qvel_adr + 6]
         ang_world = np.einsum("nij,nj->ni", box_rot, qvel[:, 3:])  # free joints: local angular velocity
         vectors = np.stack((rel, box_rot[..., 0], box_rot[..., 2], qvel[:, :3], ang_world), 1)

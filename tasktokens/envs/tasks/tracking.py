@@ -175,7 +175,7 @@ class TrackingTask(Task):
         return {name: v.reshape(k, self.num_envs, *v.shape[1:]) for name, v in ref.items()}
 
     # ------------------------------------------------------------ per step
-    def reward(self, ctx: StepContext) -> np.ndarray:
+    def after_step(self, ctx: StepContext) -> None:
         ref = self._reference(0)
         b = ctx.bodies
         dp = np.linalg.norm(b.pos - ref["pos"], axis=-1)
@@ -191,7 +191,10 @@ class TrackingTask(Task):
         }
         end = self.start_time + (self.env.episode_step + 1) * self.dt
         self.clip_over = end > self._lengths[self.clip]
-        return sum(w * np.exp(-c * terms[k]) for k, (w, c) in WEIGHTS.items())
+        self.step_reward = sum(w * np.exp(-c * terms[k]) for k, (w, c) in WEIGHTS.items())
+
+    def reward(self, ctx: StepContext) -> np.ndarray:
+        return self.step_reward
 
     def terminated(self, ctx: StepContext) -> np.ndarray:
         return self.drifted.copy()
@@ -202,7 +205,7 @@ class TrackingTask(Task):
     def update(self, ctx: StepContext, ended: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         limit = self.env.max_episode_steps
         survived = self.clip_over | (limit is not None and (self.env.episode_step >= limit))
-        survived = survived & ~self.drifted & ~self.env.fallen()[:, 0]
+        survived = survived & ~self.drifted & ~ctx.fallen
         clips = self.clip[ended]
         np.add.at(self.failure, clips, (1 - FAILURE_DECAY) * (~survived[ended] - self.failure[clips]))
         return ended & survived, ended
