@@ -131,9 +131,13 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
         critic.load_state_dict(record["critic"])
         print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there)")
+    # The experts' loss, chosen here: plain clipped PPO (critic unclipped, weight 0.5, no bounds term:
+    # the expert's mean is the reference action plus a residual and may leave [-1, 1]).
     config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
-                       minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes)
-    result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume)
+                       minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
+                       critic_coeff=0.5, clip_value=None, bounds_coeff=0.0)
+    result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume,
+                       metadata={"expert_hidden": list(hidden)})  # the checkpoint says its architecture
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -157,7 +161,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text", motion=MotionLibrary(path=args.motion))
-    expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], tuple(args.expert_hidden))
+    expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
@@ -204,7 +208,7 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
         env = make_env("tracking", 1, motion=motion)
-        expert = load_tracking_expert(record, env, tuple(args.expert_hidden))  # read once, above
+        expert = load_tracking_expert(record, env, args.expert_hidden)  # read once, above
         runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps)}
         zero_shot, bfm_hash = None, None
     else:
@@ -565,7 +569,8 @@ def main(argv: list[str] | None = None) -> None:
     p.set_defaults(func=_pretrain_expert)
     p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
     p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
-    p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--expert-hidden", type=int, nargs="+", default=None,
+                   help="the expert's hidden layers, for a checkpoint that does not record them (default 512 256)")
     p.add_argument("--specialist", action="append", default=[], metavar="CLIP[,CLIP...]=CHECKPOINT",
                    help="label these clips and their mirrors with this stage-1 checkpoint instead (repeatable)")
     p.add_argument("--run-dir", default="runs/distill")
@@ -675,7 +680,8 @@ def main(argv: list[str] | None = None) -> None:
                                                "(default: the one it names)")
     p.add_argument("--steps", type=POSITIVE, default=None, help="steps per clip (default 300: 10 s)")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
-    p.add_argument("--expert-hidden", type=int, nargs="+", default=[512, 256])
+    p.add_argument("--expert-hidden", type=int, nargs="+", default=None,
+                   help="the expert's hidden layers, for a checkpoint that does not record them (default 512 256)")
     p.set_defaults(func=_eval_tracking)
     args = parser.parse_args(argv)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")  # torchrl's INFO lines (storage sizes) are not for users

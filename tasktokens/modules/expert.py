@@ -63,13 +63,18 @@ def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperat
     return ValueOperator(NormalizedMLP(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
 
 
+DEFAULT_HIDDEN = (512, 256)  # the expert's layers where a checkpoint does not record them (the shipped ones)
+
+
 def load_tracking_expert(checkpoint: str | Path | dict, env,
-                         hidden: Sequence[int] = (512, 256)) -> ProbabilisticActor:
+                         hidden: Sequence[int] | None = None) -> ProbabilisticActor:
     """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`: its path, or the record
-    already read from it), in eval mode."""
+    already read from it), in eval mode, with the hidden layers the checkpoint records (`hidden`
+    for one that does not)."""
     if not isinstance(checkpoint, dict):
         checkpoint = load_checkpoint(checkpoint)
-    expert = make_tracking_expert(env, hidden)
+    recorded = (checkpoint.get("metadata") or {}).get("expert_hidden")
+    expert = make_tracking_expert(env, tuple(recorded or hidden or DEFAULT_HIDDEN))
     expert.load_state_dict(checkpoint["actor"])
     return expert.eval()
 
@@ -102,7 +107,7 @@ class ExpertPerClip(TensorDictModuleBase):
 
 
 def make_labeller(env, expert: str | Path | dict, specialists: Sequence[tuple[Sequence[str], str | Path]] = (),
-                  hidden: Sequence[int] = (512, 256)) -> TensorDictModuleBase:
+                  hidden: Sequence[int] | None = None) -> TensorDictModuleBase:
     """Distillation's labeller on a tracking env: the all-clip expert, or with specialists (each a
     list of clip names and a stage-1 checkpoint, loaded once) an ExpertPerClip that labels those
     clips and their mirrors by their specialist. A clip the env's MotionLibrary lacks is refused."""

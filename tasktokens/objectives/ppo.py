@@ -48,11 +48,12 @@ class TaskTokensPPOLoss(ClipPPOLoss):
         return out
 
 
-def make_ppo_loss(actor, critic, **overrides) -> TaskTokensPPOLoss:
-    """The loss with SPEC's settings; keyword overrides go to ClipPPOLoss."""
+def make_ppo_loss(actor, critic, bounds_coeff: float = BOUNDS_COEFF, **overrides) -> TaskTokensPPOLoss:
+    """The loss with SPEC's settings; keyword overrides go to ClipPPOLoss (PPOConfig.loss_settings
+    gives a run's)."""
     settings = dict(clip_epsilon=0.2, entropy_coeff=0.0, clip_value=0.2, loss_critic_type="l2",
                     normalize_advantage=True, critic_coeff=1.0)
-    return TaskTokensPPOLoss(actor, critic, **{**settings, **overrides})
+    return TaskTokensPPOLoss(actor, critic, bounds_coeff=bounds_coeff, **{**settings, **overrides})
 
 
 def make_gae(critic, gamma: float = 0.99, lmbda: float = 0.95) -> GAE:

@@ -41,7 +41,7 @@ from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint
                                     save_at_exit)
 from tasktokens.modules.frozen import bfm_hashes, load_slim_state_dict, slim_state_dict
 from tasktokens.modules.normalized_mlp import NormalizedValue
-from tasktokens.objectives.ppo import make_gae
+from tasktokens.objectives.ppo import make_gae, make_ppo_loss
 
 
 @dataclass
@@ -53,7 +53,9 @@ class PPOConfig:
     gamma: float = 0.99
     lmbda: float = 0.95
     clip_epsilon: float = 0.2
-    critic_coeff: float = 0.5
+    critic_coeff: float = 1.0
+    clip_value: float | None = 0.2  # the critic's clip radius (in normalised units with value normalisation)
+    bounds_coeff: float = 10.0  # the bounds loss on the action mean (objectives/ppo.py)
     lr: float = 3e-4  # the actor's
     critic_lr: float | None = None  # None: the actor's
     grad_clip: float = 1.0
@@ -61,12 +63,19 @@ class PPOConfig:
     eval_every_frames: int = 250_000
     seed: int = 0
 
+    def loss_settings(self) -> dict:
+        """The PPO loss this config trains with (make_ppo_loss's keywords): one source for every run."""
+        return {"clip_epsilon": self.clip_epsilon, "critic_coeff": self.critic_coeff, "clip_value": self.clip_value,
+                "bounds_coeff": self.bounds_coeff}
+
     def __post_init__(self) -> None:
         require_at_least(self, ("total_frames", "frames_per_batch", "epochs", "minibatch", "eval_every_frames"))
         for name in ("lr", "critic_lr"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ValueError(f"PPOConfig.{name} must be a positive, finite learning rate, got {value}")
+        if not (math.isfinite(self.bounds_coeff) and self.bounds_coeff >= 0):
+            raise ValueError(f"PPOConfig.bounds_coeff must be finite and >= 0, got {self.bounds_coeff}")
         if self.minibatch > self.frames_per_batch:
             raise ValueError(f"minibatch ({self.minibatch}) must not exceed frames_per_batch ({self.frames_per_batch})")
 
@@ -166,8 +175,8 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
               metadata: dict | None = None) -> dict:
     """Train actor and critic on env; returns the last logged statistics (plus frames, seconds).
 
-    `loss` defaults to a plain ClipPPOLoss (clip, no entropy bonus, L2 critic, normalised
-    advantages); every "loss_*" entry it returns is summed. Only parameters that require grad are
+    `loss` defaults to make_ppo_loss with the config's loss settings (PPOConfig.loss_settings: the
+    one source of them); every "loss_*" entry it returns is summed. Only parameters that require grad are
     optimised (a frozen BFM's are not), the actor's and the critic's at their own learning rates.
     The run directory is held for the whole run: a second trainer on it is refused.
     """
@@ -181,8 +190,7 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
                loggers: Sequence[Logger], metadata: dict | None) -> dict:
     checkpoint = run_dir / "checkpoint.pt"
     if loss is None:
-        loss = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_coeff=0.0,
-                           critic_coeff=config.critic_coeff, loss_critic_type="l2", normalize_advantage=True)
+        loss = make_ppo_loss(actor, critic, **config.loss_settings())
     groups = [{"params": [p for p in m.parameters() if p.requires_grad], "lr": lr}
               for m, lr in ((actor, config.lr), (critic, config.critic_lr or config.lr))]
     optimizer = torch.optim.Adam(groups)

@@ -114,7 +114,7 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
     actor, critic = make_networks(method, env, config, bfm_path, seed)
     eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
-    loss = make_ppo_loss(actor, critic, clip_epsilon=config.ppo.clip_epsilon, critic_coeff=config.ppo.critic_coeff)
+    loss = make_ppo_loss(actor, critic, **config.ppo.loss_settings())
     loggers = ()
     if wandb:
         from tasktokens.training.loggers import make_wandb_logger

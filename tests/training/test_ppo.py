@@ -8,6 +8,9 @@ from tasktokens import keys
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks.tracking import REF_ACTION
 from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
+import tasktokens.training.ppo as ppo_module
+from tasktokens.checkpoints import load_checkpoint
+from tasktokens.modules.actors import make_critic, make_mlp_actor
 from tasktokens.training.ppo import PPOConfig, _episode_stats, train_ppo
 
 
@@ -176,7 +179,33 @@ def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys, cli_fails):
     main(["pretrain-expert", "--run-dir", str(tmp_path), "--clips", "walk", "--frames", "64", "--envs", "4",
           "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"])
     assert "'frames': 64" in capsys.readouterr().out
+    record = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert record["metadata"]["expert_hidden"] == [16]  # the checkpoint says its architecture
+    main(["eval-tracking", str(tmp_path / "checkpoint.pt"), "--steps", "2"])  # so no --expert-hidden is needed
+    assert "== expert:" in capsys.readouterr().out
     cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"], "unknown clips.*moonwalk.*available.*walk")
+
+
+def test_the_default_loss_is_the_configs(tmp_path, monkeypatch):
+    """One source of the loss settings: train_ppo without a loss builds make_ppo_loss from the config."""
+    from tasktokens.objectives.ppo import TaskTokensPPOLoss
+
+    env = make_env("direction", 2, seed=0)
+    actor, critic = make_mlp_actor(env, (16,)), make_critic(env, (16,))
+    seen = {}
+    real = ppo_module.ppo_update
+
+    def spy(data, gae, loss, *rest):
+        seen["loss"] = loss
+        return real(data, gae, loss, *rest)
+
+    monkeypatch.setattr(ppo_module, "ppo_update", spy)
+    config = PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1, clip_epsilon=0.3,
+                       critic_coeff=0.7, clip_value=None, bounds_coeff=0.0)
+    train_ppo(env, actor, critic, config, tmp_path, progress=False)
+    loss = seen["loss"]
+    assert isinstance(loss, TaskTokensPPOLoss) and loss.bounds_coeff == 0.0 and loss.clip_value is None
+    assert float(loss.clip_epsilon) == pytest.approx(0.3) and float(loss.critic_coeff) == pytest.approx(0.7)
 
 
 def test_episode_stats_give_the_fall_share_of_the_finished_episodes():
