@@ -55,8 +55,8 @@ graph = TensorDictSequential(
     TensorDictModule(prompt, in_keys=[keys.OBSERVATION], out_keys=[TEXT, TEXT_MASK]),
     TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden=(256, 256)),
                      in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[("tokens", "task")]),
-    TensorDictModule(BFMPolicyHead(bfm, with_priors=True),
-                     in_keys=[*BFM_INPUTS.values(), ("tokens", "task")], out_keys=["loc", "scale"]),
+    TensorDictModule(BFMPolicyHead(bfm), in_keys={**BFM_INPUTS, "task_tokens": ("tokens", "task")},
+                     out_keys=["loc", "scale"]),  # the head's keyword arguments -> the keys they read
     selected_out_keys=["loc", "scale"],
 )
 actor = ProbabilisticActor(graph, in_keys=["loc", "scale"], distribution_class=IndependentNormal,

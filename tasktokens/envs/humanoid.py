@@ -18,6 +18,7 @@ Faults never crash the env and never produce NaN observations:
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 
@@ -48,6 +49,18 @@ RESET_MODES = ("stand", "motion")
 
 
 MAX_STATE = 1e6  # |qpos| and |qvel| entries beyond it are an exploded state
+
+
+def _on_cpu(method):
+    """Run an env method with CPU as torch's default device: the simulation and the tensors built
+    from it live on the CPU whatever default device the caller set; `_output` hands them over to
+    the env's device."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with torch.device("cpu"):
+            return method(self, *args, **kwargs)
+
+    return wrapper
 
 
 def _whole(value, name: str) -> int:
@@ -258,6 +271,7 @@ class HumanoidEnv(EnvBase):
             return np.arange(self.num_envs)
         return np.flatnonzero(mask.reshape(self.num_envs).cpu().numpy())
 
+    @_on_cpu
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         ids = self.reset_ids(tensordict)
         if ids.size:
@@ -271,6 +285,7 @@ class HumanoidEnv(EnvBase):
         return self._output(ctx, None, *flags[:4], ctx.fallen[:, None], (flags[4], flags[5]))
 
     # ------------------------------------------------------------------ step
+    @_on_cpu
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(keys.ACTION, None)
         if action is None:

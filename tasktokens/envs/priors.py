@@ -100,20 +100,21 @@ def default_times(n: int, dtype=torch.float64, dt: float = 1 / 30, far: float = 
     return torch.cat((near, torch.tensor([far], dtype=dtype))).expand(n, NUM_TARGETS).clone()
 
 
-def prior_spec(num_envs: int) -> Composite:
-    n = num_envs
+def prior_spec(batch: int | tuple[int, ...], device: torch.device | str | None = None) -> Composite:
+    """The ("prior", ...) entries of a batch of envs; `.zero()` is every prior token hidden."""
+    b = (batch,) if isinstance(batch, int) else tuple(batch)
     return Composite(
         {
             PRIOR: Composite(
-                targets=Unbounded((n, NUM_TARGETS, TARGET_FEATURES)),
-                target_slots=Binary(n=ENTRIES * 2, shape=(n, NUM_TARGETS, ENTRIES * 2), dtype=torch.bool),
-                target_mask=Binary(n=NUM_TARGETS, shape=(n, NUM_TARGETS), dtype=torch.bool),
-                text=Unbounded((n, TEXT_FEATURES)),
-                text_mask=Binary(n=1, shape=(n, 1), dtype=torch.bool),
-                shape=(n,),
+                targets=Unbounded((*b, NUM_TARGETS, TARGET_FEATURES), device=device),
+                target_slots=Binary(n=ENTRIES * 2, shape=(*b, NUM_TARGETS, ENTRIES * 2), dtype=torch.bool, device=device),
+                target_mask=Binary(n=NUM_TARGETS, shape=(*b, NUM_TARGETS), dtype=torch.bool, device=device),
+                text=Unbounded((*b, TEXT_FEATURES), device=device),
+                text_mask=Binary(n=1, shape=(*b, 1), dtype=torch.bool, device=device),
+                shape=b, device=device,
             )
         },
-        shape=(n,),
+        shape=b, device=device,
     )
 
 

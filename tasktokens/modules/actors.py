@@ -18,36 +18,42 @@ from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
-from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
+from tasktokens.envs.priors import prior_spec
 from tasktokens.envs.tasks.common import TASK_BODY_POS
-from tasktokens.modules.bfm import BehaviorFoundationModel
+from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel
 from tasktokens.modules.normalized_mlp import NormalizedMLP, NormalizedValue
 from tasktokens.modules.task_encoder import TaskEncoder
-from tasktokens.modules.bfm import BFM_INPUTS
 
 TASK_TOKENS = ("tokens", "task")
+PRIOR_INPUTS = {name: key for name, key in BFM_INPUTS.items() if name != "observation"}
 
 
 class BFMPolicyHead(nn.Module):
-    """Runs the BFM (with extra task tokens, if given); fills hidden prior inputs when the env
-    emits none. The scale is exp(log_std), the BFM's own fixed sigma when log_std is None."""
+    """Runs the BFM on its named inputs (with extra task tokens, if given); an env that emits no
+    priors gets every prior token hidden, built from the prior spec on the observation's device.
+    The scale is exp(log_std), the BFM's own fixed sigma when log_std is None."""
 
-    def __init__(self, bfm: BehaviorFoundationModel, with_priors: bool, with_task_tokens: bool = True,
-                 log_std: float | None = None) -> None:
+    def __init__(self, bfm: BehaviorFoundationModel, log_std: float | None = None) -> None:
         super().__init__()
-        self.bfm, self.with_priors, self.with_task_tokens = bfm, with_priors, with_task_tokens
+        self.bfm = bfm
         self.log_std = log_std
 
-    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        *priors, task_tokens = rest if self.with_task_tokens else (*rest, None)
-        if not self.with_priors:
-            n = observation.shape[0]
-            priors = [torch.zeros(n, NUM_TARGETS, TARGET_FEATURES), torch.zeros(n, NUM_TARGETS, 2 * ENTRIES, dtype=torch.bool),
-                      torch.zeros(n, NUM_TARGETS, dtype=torch.bool), torch.zeros(n, TEXT_FEATURES),
-                      torch.zeros(n, 1, dtype=torch.bool)]
-        loc = self.bfm(observation, *priors, extra_tokens=task_tokens)
+    def forward(self, observation: torch.Tensor, targets: torch.Tensor | None = None,
+                target_slots: torch.Tensor | None = None, target_mask: torch.Tensor | None = None,
+                text: torch.Tensor | None = None, text_mask: torch.Tensor | None = None,
+                task_tokens: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        if targets is None:  # no prior inputs: all of them hidden
+            hidden = prior_spec(observation.shape[:-1], device=observation.device).zero()
+            targets, target_slots, target_mask, text, text_mask = (hidden[key] for key in PRIOR_INPUTS.values())
+        loc = self.bfm(observation, targets, target_slots, target_mask, text, text_mask, extra_tokens=task_tokens)
         log_std = self.bfm.log_std if self.log_std is None else torch.full_like(self.bfm.log_std, self.log_std)
         return loc, log_std.exp().expand_as(loc)
+
+
+def bfm_head_in_keys(with_priors: bool, with_task_tokens: bool) -> dict:
+    """BFMPolicyHead's in_keys: its keyword arguments mapped to the TensorDict keys they read."""
+    return {"observation": keys.OBSERVATION, **(PRIOR_INPUTS if with_priors else {}),
+            **({"task_tokens": TASK_TOKENS} if with_task_tokens else {})}
 
 
 def _has_priors(env) -> bool:
@@ -96,8 +102,8 @@ def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
     if not _has_priors(env):
         raise ValueError('the J.C.-only baseline needs an env with priors (make_env(..., priors="jc"))')
     _refuse_rewritten_bfm_inputs(env)
-    head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm, True, with_task_tokens=False),
-                            in_keys=list(BFM_INPUTS.values()), out_keys=["loc", "scale"])
+    head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm),
+                            in_keys=bfm_head_in_keys(True, False), out_keys=["loc", "scale"])
     return _normal_actor(env, head)
 
 
@@ -133,10 +139,8 @@ def _actor(env, bfm, hidden, num_tokens, log_std) -> ProbabilisticActor:
     goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
                                in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])
-    with_priors = _has_priors(env)
-    prior_keys = [v for k, v in BFM_INPUTS.items() if k != "observation"] if with_priors else []
-    head = TensorDictModule(BFMPolicyHead(bfm, with_priors, log_std=log_std),
-                            in_keys=[keys.OBSERVATION, *prior_keys, TASK_TOKENS], out_keys=["loc", "scale"])
+    head = TensorDictModule(BFMPolicyHead(bfm, log_std=log_std), in_keys=bfm_head_in_keys(_has_priors(env), True),
+                            out_keys=["loc", "scale"])
     return _normal_actor(env, TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"]))
 
 

@@ -46,8 +46,8 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
     successes = windows = successes_1s = windows_1s = 0
     returns, errors, goals, outcomes, observations, observed = [], [], [], [], [], []
     td = env.reset()
-    first = torch.ones(env.batch_size, dtype=torch.bool)  # still in its first episode
-    fell = torch.zeros(env.batch_size, dtype=torch.bool)
+    first = torch.ones(env.batch_size, dtype=torch.bool, device=env.device)  # still in its first episode
+    fell = torch.zeros(env.batch_size, dtype=torch.bool, device=env.device)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             if not first.any():
