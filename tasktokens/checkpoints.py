@@ -31,7 +31,10 @@ def atomic_save(record: dict, path: str | Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    umask = os.umask(0)
+    os.umask(umask)
     try:
+        os.fchmod(fd, 0o666 & ~umask)  # the permissions a plain open() would give, not mkstemp's 0600
         with os.fdopen(fd, "wb") as f:
             torch.save(record, f)
             f.flush()
@@ -48,14 +51,17 @@ def atomic_save(record: dict, path: str | Path) -> None:
         raise
 
 
-# What a checkpoint may hold beyond torch's defaults: plain numpy arrays (a task's curriculum).
-_NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype, type(np.dtype(np.float64)),
-                 type(np.dtype(np.int64)), type(np.dtype(np.bool_))]
+# What a checkpoint may hold beyond torch's defaults: plain numpy arrays and scalars of the
+# numeric dtypes (a task's curriculum), nothing that calls other code.
+_NUMERIC = (np.float16, np.float32, np.float64, np.int8, np.int16, np.int32, np.int64, np.uint8, np.bool_)
+_NUMPY_ARRAYS = [np.ndarray, np.dtype, *{type(np.dtype(t)) for t in _NUMERIC},
+                 getattr(np, "_core", getattr(np, "core", None)).multiarray._reconstruct,
+                 getattr(np, "_core", getattr(np, "core", None)).multiarray.scalar]
 
 
 def load_checkpoint(path: str | Path) -> dict:
     """A checkpoint's record, read with torch's weights_only loader: tensors, numbers, strings,
-    containers and plain numpy arrays only, so that a file from someone else cannot run code when
+    containers and numeric numpy arrays and scalars only, so that a file from someone else cannot run code when
     it is opened. Every unreadable file is refused with a CheckpointError that names it and the
     problem."""
     path = Path(path)

@@ -237,6 +237,17 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}")
 
 
+def _non_negative_float(text: str) -> float:
+    """argparse type of a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
 def _finite_log_std(text: str) -> float:
     """argparse type of a log-std flag: a finite number."""
     try:
@@ -491,7 +502,8 @@ def _table(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     root, out = Path(args.root), Path(args.out)
     command = (f"tasktokens table --tasks {','.join(args.tasks)} --methods {','.join(args.methods)} --seeds {args.seeds} "
-               f"--other-seeds {args.other_seeds} --frames {args.frames} --root {args.root} --out {args.out}"
+               f"--other-seeds {args.other_seeds} --frames {args.frames} --eval-envs {args.eval_envs} --root {args.root} "
+               f"--out {args.out}"
                + (f" --bfm {args.bfm}" if args.bfm else ""))
     cells = tb.cells(args.tasks, args.methods, args.seeds, args.other_seeds)
     if not args.aggregate_only:
@@ -501,9 +513,9 @@ def _table(args: argparse.Namespace) -> None:
             print(f"[{i}/{len(cells)}] {cell.task} / {cell.method} / seed {cell.seed}", flush=True)
             result = tb.run_cell(cell, root, args.frames, TaskTokensConfig(), args.bfm, args.eval_envs)
             state = (f"success {result['success_rate']:.1%} over {result['windows']:.0f} windows"
-                     if "success_rate" in result else f"died: {result.get('error')}")
+                     if "success_rate" in result else f"{result.get('status')}: {result.get('error')}")
             print(f"    {state}", flush=True)
-    table = tb.aggregate(root, args.tasks, args.methods)
+    table = tb.aggregate(root, cells, args.frames)
     tb.write_table(table, out, command, args.bfm or "the shipped one")
     print(f"wrote {out}")
 
@@ -591,7 +603,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--rollout-latent", default="posterior", choices=["posterior", "prior"],
                    help="the latent the student acts on in rollouts: the posterior's with a per-episode noise "
                         "(the reference's DAgger) or z = mu_prior")
-    p.add_argument("--kl-free-nats", type=float, default=0.0,
+    p.add_argument("--kl-free-nats", type=_non_negative_float, default=0.0,
                    help="free bits: the KL is not penalised below this many nats (0: always)")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
@@ -692,7 +704,8 @@ def main(argv: list[str] | None = None) -> None:
     except expected as e:
         if args.debug:
             raise
-        print(f"tasktokens {args.command}: {_one_line(e)}", file=sys.stderr)
+        print(f"tasktokens {args.command}: {_one_line(e)} (tasktokens --debug {args.command} ... shows the traceback)",
+              file=sys.stderr)
         raise SystemExit(2) from None
 
 

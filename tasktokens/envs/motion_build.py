@@ -51,7 +51,9 @@ EXTRA_LABELS: dict[str, list[str]] = {
 }
 # Cycles the synthetic clips are made of; the straight ones are straightened (their small
 # per-cycle drift removed) so that an arc's radius is the one asked.
-CYCLES: dict[str, bool] = {"walk": True, "walk_forward": True, "run": True, "turn_left0": False, "turn_right0": False}
+# turn_right0 is left out: its recorded loop does not close (a hinge jumps 0.91 rad at the seam)
+# and turn_left0's mirror turns right.
+CYCLES: dict[str, bool] = {"walk": True, "walk_forward": True, "run": True, "turn_left0": False}
 # Clips dropped from the set because the stage-1 expert could not track them after training, with
 # the figures that decided it (filled in from `tasktokens eval-tracking` of the v2 expert).
 DROPPED: dict[str, str] = {}
@@ -70,10 +72,9 @@ def _recipes() -> list[Recipe]:
     for rate in (0.7, 1.3):
         out.append(Recipe(f"walk_forward_x{rate:g}", ("walk_forward",), 6.0,
                           ("a person walks slowly" if rate < 1 else "a person walks fast", WALK), rate=((0, rate),)))
-    for side in ("left", "right"):
-        for rate in (0.75, 1.3):
-            out.append(Recipe(f"turn_{side}0_x{rate:g}", (f"turn_{side}0",), 6.0,
-                              (f"a person walks and turns {side}",), rate=((0, rate),)))
+    for rate in (0.75, 1.3):  # their mirrors turn right
+        out.append(Recipe(f"turn_left0_x{rate:g}", ("turn_left0",), 6.0, ("a person walks and turns left",),
+                          rate=((0, rate),)))
     for rate in (0.85, 1.2):
         out.append(Recipe(f"run_x{rate:g}", ("run",), 6.0, (RUN, "someone is jogging"), rate=((0, rate),)))
     for blend in (0.25, 0.5, 0.75):  # the 1.5-3 m/s gap: walk/run cycles blended at equal phase
@@ -204,19 +205,22 @@ def shared_futures(clips: dict[str, np.ndarray], prefix: float, horizon: float =
                    tolerance: float = 0.3) -> int:
     """How many distinct futures the clips and their mirrors hold after a shared prefix: the
     number of groups of clips whose root positions `horizon` s after `prefix` lie more than
-    `tolerance` m apart (greedy grouping, in the heading frame at the prefix's end)."""
+    `tolerance` m apart (greedy grouping in a fixed order, in the frame of the travel over the
+    prefix)."""
     ends = []
     for qpos in clips.values():
         a = int(round(prefix * FPS))
         b = a + int(round(horizon * FPS))
         if b >= len(qpos):
             continue
-        yaw = quat_yaw(torch.from_numpy(qpos[a, 3:7]))
+        travel = qpos[a, :2] - qpos[0, :2]  # the travel over the shared prefix (standing: none)
+        yaw = np.arctan2(travel[1], travel[0]) if np.linalg.norm(travel) > 0.05 else \
+            float(quat_yaw(torch.from_numpy(qpos[a, 3:7])))
         delta = np.append(qpos[b, :2] - qpos[a, :2], 0.0)
-        end = rotate_z(torch.from_numpy(delta), -yaw).numpy()[:2]
+        end = rotate_z(torch.from_numpy(delta), torch.tensor(-yaw)).numpy()[:2]
         ends += [end, end * np.array([1.0, -1.0])]  # the clip and its mirror
     groups: list[np.ndarray] = []
-    for end in ends:
+    for end in sorted(ends, key=lambda e: (round(float(e[0]), 3), round(float(e[1]), 3))):
         if all(np.linalg.norm(end - g) > tolerance for g in groups):
             groups.append(end)
     return len(groups)

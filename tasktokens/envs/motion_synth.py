@@ -23,7 +23,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from tasktokens.envs.rotations import quat_conj, quat_from_yaw, quat_mul, quat_slerp, quat_yaw, rotate_z
+from tasktokens.envs.rotations import quat_conj, quat_from_yaw, quat_mul, quat_slerp, quat_to_rotvec, quat_yaw, rotate_z
 
 Knots = Sequence[tuple[float, float]]
 SUBSTEPS = 4  # integration steps per output frame
@@ -87,8 +87,30 @@ def right_foot_strikes(foot_ahead: np.ndarray) -> int:
     return int(np.argmax(foot_ahead))
 
 
+def _rotvec_to_quat(rotvec: torch.Tensor) -> torch.Tensor:
+    angle = rotvec.norm(dim=-1, keepdim=True)
+    axis = rotvec / angle.clamp_min(1e-12)
+    return torch.cat([torch.cos(angle / 2), axis * torch.sin(angle / 2)], dim=-1)
+
+
+def close_loop(hinges: torch.Tensor, height: torch.Tensor, local: torch.Tensor):
+    """Make a recorded cycle (T + 1 frames) periodic: the mocap's last frame differs from its first
+    (by up to 0.46 rad on a hinge of the walk), which would pop once per cycle; the difference is
+    spread linearly over the cycle instead (for the orientation, as a rotation)."""
+    n = len(hinges) - 1
+    ramp = (torch.arange(n + 1, dtype=hinges.dtype) / n).unsqueeze(-1)
+    hinges = hinges - ramp * (hinges[n] - hinges[0])
+    height = height - ramp[:, 0] * (height[n] - height[0])
+    gap = quat_to_rotvec(quat_mul(local[n], quat_conj(local[0])))
+    local = quat_mul(_rotvec_to_quat(-ramp * gap), local)
+    return hinges, height, local
+
+
 def extract_cycle(name: str, qpos: np.ndarray, fps: float, foot_ahead: np.ndarray, lowest: np.ndarray) -> GaitCycle:
     """The GaitCycle of a looping clip stored as one cycle whose last frame is the next cycle's first.
+
+    The cycle's frame is its smooth heading turned so that the mean travel points along +x (the
+    pelvis's own yaw sways by several degrees within a stride), and the loop is closed.
 
     Args:
         qpos: (T + 1, nq) the cycle; foot_ahead: (T + 1,) the right foot's forward distance from
@@ -101,16 +123,20 @@ def extract_cycle(name: str, qpos: np.ndarray, fps: float, foot_ahead: np.ndarra
     yaw = quat_yaw(q[:, 3:7])
     turn = float(torch.atan2(torch.sin(yaw[n] - yaw[0]), torch.cos(yaw[n] - yaw[0])))
     heading = yaw[0] + turn * torch.arange(n + 1, dtype=q.dtype) / n  # the cycle's smooth heading
-    local = quat_mul(quat_conj(quat_from_yaw(heading)), q[:, 3:7])
     step = torch.cat([q[1:, :2] - q[:-1, :2], q.new_zeros(n, 1)], dim=1)
     mid_heading = heading[:-1] + 0.5 * turn / n
     rate = rotate_z(step, -mid_heading)[:, :2] * n  # m per cycle, between frames i and i + 1
+    travel = torch.atan2(rate[:, 1].mean(), rate[:, 0].mean())  # the mean travel in that frame
+    heading, mid_heading = heading + travel, mid_heading + travel
+    rate = rotate_z(step, -mid_heading)[:, :2] * n
+    local = quat_mul(quat_conj(quat_from_yaw(heading)), q[:, 3:7])
+    hinges, height, local = close_loop(q[:, 7:], q[:, 2], local)
     s = right_foot_strikes(np.asarray(foot_ahead[:n]))
     order = (np.arange(n) + s) % n
     # rate[i] lies between frames i and i+1: shift it half a frame onto frame i by averaging
     rate_frames = 0.5 * (rate + torch.roll(rate, 1, dims=0))
     return GaitCycle(
-        name=name, period=n / fps, hinges=q[:n, 7:].numpy()[order], height=q[:n, 2].numpy()[order],
+        name=name, period=n / fps, hinges=hinges[:n].numpy()[order], height=height[:n].numpy()[order],
         local_quat=local[:n].numpy()[order], planar_rate=rate_frames.numpy()[order], turn=turn,
         lowest=np.asarray(lowest[:n], dtype=np.float64)[order],
     )

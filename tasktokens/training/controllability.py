@@ -26,6 +26,7 @@ from tasktokens.envs import make_env, priors
 from tasktokens.envs.motion import MotionLibrary, default_motion_dir
 from tasktokens.envs.observations import heading
 from tasktokens.envs.tasks.common import wrap_angle
+from tasktokens.envs.tasks.direction import SEGMENT_STEPS
 from tasktokens.modules.bfm import BehaviorFoundationModel, bfm_inputs
 from tasktokens.training.masking import TargetMasker
 
@@ -81,6 +82,8 @@ def asked_rollout(bfm: BehaviorFoundationModel, speed: float, turn: np.ndarray |
                   log_std: float | None = None) -> Rollout:
     """J.C.-only on Direction's evaluation env (no fall termination) from `starts`, asked `speed`
     along `turn` rad (per env, or one for all) from each env's starting heading."""
+    if not 1 <= steps < SEGMENT_STEPS:
+        raise ValueError(f"steps must be within [1, {SEGMENT_STEPS}): Direction draws a new goal at {SEGMENT_STEPS}")
     env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc", motion=start_library(starts),
                    max_episode_steps=steps + 1)
     base, td = env.base_env, env.reset()

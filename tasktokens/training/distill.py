@@ -73,6 +73,8 @@ class DistillConfig:
             raise ValueError(f"rollout_log_std must be finite or None, got {self.rollout_log_std}")
         if self.rollout_latent not in ROLLOUT_LATENTS:
             raise ValueError(f"rollout_latent must be one of {ROLLOUT_LATENTS}, got {self.rollout_latent!r}")
+        if self.rollout_log_std is None and (self.noise_ramp_start or self.noise_ramp_frames):
+            raise ValueError("noise_ramp_start / noise_ramp_frames ramp the rollout noise in: give rollout_log_std too")
         if not (math.isfinite(self.kl_free_nats) and self.kl_free_nats >= 0):
             raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
 
@@ -189,7 +191,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
         with save_at_exit(save):
             while frames < config.total_frames:
                 records = []
-                share = config.expert_share(frames)
+                share, noise_std = config.expert_share(frames), config.noise_std(frames)
                 for group in optimizer.param_groups:
                     group["lr"] = config.lr_at(frames)
                 for _ in range(config.steps_per_iteration):
@@ -218,7 +220,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 _refresh_normalizers(student, batch)
                 frames += len(batch)
                 stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share,
-                         "lr": optimizer.param_groups[0]["lr"], "noise_std": config.noise_std(frames)}
+                         "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std}
                 for name, value in stats.items():
                     logger.log_scalar(name, value, step=frames)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)

@@ -7,9 +7,10 @@ feature by the clips' statistics, and each window's distance to its nearest neig
 clips' windows is taken (RMS over features). The score is the mean over the windows: 0 is a
 motion the clips contain, larger is further from any of them. A nearest-neighbour distance was
 chosen over an AMP-style discriminator: it needs no training (no seed, no CPU-hours, no drift
-between evaluations), and it is validated before it is used (`benchmarks/naturalness.py`: clip
-playback in the simulator scores best, random actions and a falling humanoid worst, and it
-separates the walking BFM from PPO's own gait).
+between evaluations). Validated in `benchmarks/naturalness.py`: clip playback through the
+simulator scores 0 (by construction: its windows are in the reference), the tracking expert next,
+random actions worst, and it separates the walking BFM from PPO's own gait; but a humanoid that
+falls and lies still scores better than PPO's gait, so the score is read beside the fall rate.
 """
 
 from __future__ import annotations

@@ -61,37 +61,56 @@ def _read_json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
+def _bfm_hash(method: str, bfm_path: str | Path | None) -> str | None:
+    """The BFM a cell runs (its hash's first 12 digits); None for PPO from scratch, which runs none."""
+    if method == "ppo":
+        return None
+    from tasktokens.modules.bfm import content_hash, load_bfm
+
+    return content_hash(load_bfm(bfm_path))[:12]
+
+
 def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path | None = None,
              eval_envs: int = EVAL_WINDOWS, progress: bool = True) -> dict:
     """Train (or resume) and evaluate one cell; returns its eval.json record. Skipped when its
-    eval.json is already of `frames`; a failure is written to cell.json and returned."""
+    eval.json is of this budget, BFM and evaluation size; a failure is written to cell.json and
+    returned; a cell another process holds is left to it (status "busy")."""
+    from tasktokens.checkpoints import RunDirInUse
     from tasktokens.training.naturalness import NaturalnessReference
+    from tasktokens.training.ppo import whole_batches
     from tasktokens.training.task_eval import evaluate_task
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env, train_task
 
     run_dir = cell.run_dir(root)
-    done = _read_json(run_dir / "eval.json")
-    budget = 0 if cell.method == "jc_only" else frames
-    if done.get("budget") == budget:
-        return done
     run_dir.mkdir(parents=True, exist_ok=True)
     record = _read_json(run_dir / "cell.json")
     start = time.perf_counter()
     try:
+        wanted = {"budget": 0 if cell.method == "jc_only" else frames, "bfm": _bfm_hash(cell.method, bfm_path),
+                  "eval_envs": eval_envs}
+        done = _read_json(run_dir / "eval.json")
+        if all(done.get(k) == v for k, v in wanted.items()):
+            return done
         if cell.method != "jc_only":
             config = replace(config, ppo=replace(config.ppo, total_frames=frames))
-            train_task(cell.task, cell.method, run_dir, config, bfm_path=bfm_path, seed=cell.seed, progress=progress)
+            trained = train_task(cell.task, cell.method, run_dir, config, bfm_path=bfm_path, seed=cell.seed,
+                                 progress=progress)
+            if trained["frames"] > whole_batches(frames, config.ppo.frames_per_batch):
+                raise ValueError(f"{run_dir} holds a run of {trained['frames']:,} frames, more than the budget "
+                                 f"{frames:,}: use another --root for a smaller budget")
         checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
         actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
         result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed),
                                naturalness=NaturalnessReference())
+    except RunDirInUse as e:  # another `tasktokens table` runs this cell now: leave it to that one
+        return {"status": "busy", "error": str(e)}
     except Exception as e:  # reported in the table, not dropped
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
         (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
         return record
     record.update(status="done", wall_seconds=record.get("wall_seconds", 0.0) + time.perf_counter() - start)
     (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
-    out = {**{k: float(v) for k, v in result.items()}, "budget": budget, "wall_seconds": record["wall_seconds"],
+    out = {**{k: float(v) for k, v in result.items()}, **wanted, "wall_seconds": record["wall_seconds"],
            "task": cell.task, "method": cell.method, "seed": cell.seed}
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1))
     return out
@@ -103,15 +122,19 @@ def frames_to_reach(frames: list[float], curve: np.ndarray, level: float) -> flo
     return float(frames[reached[0]]) if reached.size else None
 
 
-def aggregate(root: Path, tasks: list[str], methods: list[str]) -> dict:
-    """Per task and method: seeds, success mean/std, windows, frames, wall time, failures, and the
-    frames-to-90%-of-Task-Tokens ratio."""
+def aggregate(root: Path, cells_: list[Cell], frames: int | None = None) -> dict:
+    """Per task and method of `cells_`: seeds, success mean/std, windows, frames, wall time,
+    failures, and the frames-to-90%-of-Task-Tokens ratio. Only those cells count, and with
+    `frames` only evaluations of that budget (J.C.-only's is 0): an earlier run of more seeds or
+    another budget in the same root is not mixed in."""
     table: dict = {}
-    for task in tasks:
+    for task in dict.fromkeys(c.task for c in cells_):
         table[task] = {}
-        for method in methods:
-            dirs = sorted((Path(root) / task / method).glob("seed*"))
+        for method in dict.fromkeys(c.method for c in cells_ if c.task == task):
+            dirs = [c.run_dir(root) for c in cells_ if c.task == task and c.method == method]
+            budget = None if frames is None else (0 if method == "jc_only" else frames)
             evals = [_read_json(d / "eval.json") for d in dirs]
+            evals = [e if budget is None or e.get("budget") == budget else {} for e in evals]
             done = [e for e in evals if "success_rate" in e]
             died = [_read_json(d / "cell.json").get("error") for d, e in zip(dirs, evals) if "success_rate" not in e]
             rates = np.array([e["success_rate"] for e in done])

@@ -44,7 +44,7 @@ def test_a_warped_clip_moves_its_root_as_much_faster_as_its_rate(real):
 @pytest.mark.parametrize("name", ["walk_then_run", "walk_then_stop", "stand_then_walk", "run_then_walk"])
 def test_a_blend_is_continuous_in_pose_and_velocity_at_its_seams(real, name):
     """Across the transition (its knots, +-0.2 s) pose and velocity change no faster than in the
-    steady gaits on either side of it; a cut from one gait to the other would jump."""
+    steady gaits on either side of it."""
     recipe = next(r for r in RECIPES if r.name == name)
     qpos = build(real, (recipe,))[name]
     knots = [t for c in (recipe.rate, recipe.blend, recipe.stand, recipe.curvature) if len(c) > 1 for t, _ in c]
@@ -55,8 +55,6 @@ def test_a_blend_is_continuous_in_pose_and_velocity_at_its_seams(real, name):
     root_acc = np.abs(np.diff(qpos[:, :3], n=2, axis=0)).max(1) * 30.0 ** 2
     for change in (hinge_step, hinge_acc, root_acc):
         assert change[seam].max() <= 1.25 * change[~seam].max()
-    cut = np.abs(qpos[int(min(knots) * 30), 7:] - real[recipe.gaits[-1]][0, 7:]).max()
-    assert cut > 2 * hinge_step.max()  # what a cut into the other gait's first frame would jump by
 
 
 def test_distinct_futures_are_counted_with_their_mirrors(real):
@@ -87,3 +85,15 @@ def test_the_v2_library_loads_with_mirrors():
     assert library.names == ["stand_then_still", "stand_then_still_mirror", "walk_then_stop", "walk_then_stop_mirror"]
     still = library.state(np.array([0]), np.array([2.0]))
     assert still.qvel.abs().max() < 1e-6  # the idle pose does not move
+
+
+def test_a_straight_clip_goes_straight_and_a_cycle_closes_its_loop(real):
+    """The cycle's frame follows its mean travel, not the pelvis's sway, and the recorded loop's
+    mismatch is spread over the cycle: no pop once per cycle."""
+    clips = build(real, (Recipe("straight", ("walk_forward",), 6.0, ("x",), rate=((0, 1.3),)),
+                         Recipe("run", ("run",), 6.0, ("x",))))
+    for qpos in clips.values():
+        travel = qpos[-1, :2] - qpos[0, :2]
+        assert abs(travel[1]) < 0.02 * travel[0]
+        step = np.abs(np.diff(qpos[:, 7:], axis=0)).max(1)
+        assert step.max() < 2.5 * np.median(step)

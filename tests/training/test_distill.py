@@ -174,3 +174,10 @@ def test_a_specialist_labels_every_clip_of_its_list_and_their_mirrors(motion, tm
     assert chosen == {"kick", "kick_mirror", "punch", "punch_mirror"}
     with pytest.raises(ValueError, match="takes clips of"):
         make_labeller(env, tmp_path / "expert.pt", [(["kick", "moonwalk"], tmp_path / "specialist.pt")], (16,))
+
+
+def test_a_noise_ramp_needs_a_noise_and_free_nats_are_checked_when_read(tmp_path, cli_fails):
+    with pytest.raises(ValueError, match="give rollout_log_std too"):
+        DistillConfig(noise_ramp_frames=1000)
+    cli_fails(["pretrain-distill", "--kl-free-nats", "nan", "--run-dir", str(tmp_path)],
+              "argument --kl-free-nats: expected a finite number >= 0")

@@ -26,6 +26,9 @@ def test_a_cell_resumes_what_a_stopped_session_left_and_a_done_cell_is_skipped(t
     stamp = (run / "checkpoint.pt").stat().st_mtime_ns
     assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False) == record  # done: skipped
     assert (run / "checkpoint.pt").stat().st_mtime_ns == stamp
+    assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=3, progress=False)["eval_envs"] == 3  # other eval: redone
+    died = tb.run_cell(cell, tmp_path, 64, SMALL, eval_envs=3, progress=False)  # a smaller budget than its run
+    assert died["status"] == "died" and "more than the budget" in died["error"]
 
 
 def test_a_jc_only_cell_evaluates_without_training(tmp_path, tiny_bfm_path):
@@ -39,7 +42,7 @@ def test_a_cell_that_dies_is_recorded_and_reported(tmp_path):
     record = tb.run_cell(tb.Cell("direction", "task_tokens", 0), tmp_path, 64, SMALL, tmp_path / "no_bfm.pt",
                          progress=False)
     assert record["status"] == "died" and "no BFM checkpoint" in record["error"]
-    row = tb.aggregate(tmp_path, ["direction"], ["task_tokens"])["direction"]["task_tokens"]
+    row = tb.aggregate(tmp_path, [tb.Cell("direction", "task_tokens", 0)])["direction"]["task_tokens"]
     assert row["seeds"] == 0 and "no BFM checkpoint" in row["died"][0]
 
 
@@ -55,7 +58,9 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     _cell(tmp_path, "task_tokens", 0, 0.5, [(100, 0.2), (200, 0.5), (400, 0.5)])
     _cell(tmp_path, "task_tokens", 1, 0.7, [(100, 0.2), (200, 0.6), (400, 0.7)])  # mean curve 0.2, 0.55, 0.6
     _cell(tmp_path, "ppo", 0, 0.6, [(100, 0.1), (200, 0.3), (400, 0.6)])
-    table = tb.aggregate(tmp_path, ["strike"], ["task_tokens", "ppo"])["strike"]
+    cells = tb.cells(["strike"], ["task_tokens", "ppo"], 2, 1)[:3]  # TT seeds 0, 1; PPO seed 0
+    _cell(tmp_path, "ppo", 7, 0.0, [(100, 0.0)])  # a cell of another table in the same root: not counted
+    table = tb.aggregate(tmp_path, cells, 400)["strike"]
     tt, ppo = table["task_tokens"], table["ppo"]
     assert tt["success"] == pytest.approx(0.6) and tt["std"] == pytest.approx(0.1) and tt["seeds"] == 2
     assert tt["windows"] == 512 and tt["wall_minutes"] == pytest.approx(10.0)

@@ -118,6 +118,8 @@ class DirectionTask(Task):
         self.speed_error[env_ids] = 0.0
         self.speed_error_1s[env_ids] = 0.0
         self.recent_velocity[env_ids] = 0.0
+        for flags in self.result_1s:  # no window closes at a reset
+            flags[env_ids] = False
 
     def _on_goal_change(self, ids: np.ndarray) -> None:
         self._draw_goals(ids, first=False)
