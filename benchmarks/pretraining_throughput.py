@@ -34,7 +34,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         env = make_env("tracking", args.envs, seed=0, motion=motion)
         actor, critic = make_tracking_expert(env), make_tracking_critic(env)
-        out = train_ppo(env, actor, critic, PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * 32),
+        out = train_ppo(env, actor, critic, PPOConfig.expert(total_frames=args.frames, frames_per_batch=args.envs * 32),
                         f"{tmp}/ppo", resume=False, progress=False)
         lines.append(f"| 1: expert PPO | {out['frames']} | {out['seconds']:.1f} | {out['frames'] / out['seconds']:,.0f} |")
         print(lines[-1], flush=True)

@@ -131,11 +131,9 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
         critic.load_state_dict(record["critic"])
         print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there)")
-    # The experts' loss, chosen here: plain clipped PPO (critic unclipped, weight 0.5, no bounds term:
-    # the expert's mean is the reference action plus a residual and may leave [-1, 1]).
-    config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
-                       minibatch=args.minibatch, lr=args.lr, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
-                       critic_coeff=0.5, clip_value=None, bounds_coeff=0.0)
+    config = PPOConfig.expert(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
+                              minibatch=args.minibatch, lr=args.lr, seed=args.seed,
+                              checkpoint_minutes=args.checkpoint_minutes)
     result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume,
                        metadata={"expert_hidden": list(hidden)})  # the checkpoint says its architecture
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})

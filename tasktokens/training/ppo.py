@@ -63,6 +63,13 @@ class PPOConfig:
     eval_every_frames: int = 250_000
     seed: int = 0
 
+    @staticmethod
+    def expert(**fields) -> "PPOConfig":
+        """The tracking experts' PPO (stage 1): plain clipped PPO, the critic unclipped at weight
+        0.5 and no bounds term (an expert's mean is the reference action plus a residual, and may
+        leave [-1, 1])."""
+        return PPOConfig(**{"critic_coeff": 0.5, "clip_value": None, "bounds_coeff": 0.0, **fields})
+
     def loss_settings(self) -> dict:
         """The PPO loss this config trains with (make_ppo_loss's keywords): one source for every run."""
         return {"clip_epsilon": self.clip_epsilon, "critic_coeff": self.critic_coeff, "clip_value": self.clip_value,

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 import pytest
 
 from tasktokens.modules.bfm import load_bfm
@@ -49,3 +50,22 @@ def test_the_benchmark_writes_every_row_for_each_bfm(tiny_bfm_path, tmp_path):
                    "KL(posterior", "z at the prior's sigma", "tracking full: v2 locomotion", "tracking sparse"):
         assert any(needed in f for f in figures), needed
     assert all(line.count(" | ") == 3 for line in table[2:])  # figure, target, two BFMs
+
+
+def test_a_prompt_reaches_the_bfms_text_slot_and_its_response_is_measured(tiny_bfm_path):
+    from tasktokens.envs import make_env
+    from tasktokens.envs.priors import TEXT, TEXT_MASK
+    from tasktokens.envs.text import embed
+    from tasktokens.training.prompting import prompt_response, with_prompt
+    from tasktokens.training.task_tokens import load_eval_policy
+
+    actor, *_ = load_eval_policy(None, "direction", tiny_bfm_path)
+    seen = []
+    act = with_prompt(lambda td: seen.append(td.clone()) or actor(td), "a person runs forward")
+    env = make_env("direction", 2, seed=0, eval=True, priors="jc")
+    act(env.reset())
+    assert seen[0][TEXT_MASK].all() and torch.equal(seen[0][TEXT][0], embed(["a person runs forward"])[0])
+    result = prompt_response(actor, env, "a person stands still", 5)
+    assert result["speed"] >= 0 and result["yaw_rate"] >= 0 and 0 <= result["fell"] <= 1
+    with pytest.raises(ValueError, match="needs an env with prior inputs"):
+        prompt_response(actor, make_env("direction", 2, eval=True), "a person stands still", 5)
