@@ -118,6 +118,19 @@ def prior_spec(batch: int | tuple[int, ...], device: torch.device | str | None =
     )
 
 
+def feature_mask(slots: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    """(..., T, TARGET_FEATURES) bool: which target features a token's slot bits (..., T,
+    2 * ENTRIES) and visibility (..., T) keep. The one place that knows the feature layout: per
+    body 6 translation then 12 rotation features, the root entry's 3 velocity then 2 heading
+    features, and the time offset, kept wherever the token is visible."""
+    s = slots.reshape(*slots.shape[:-1], ENTRIES, 2)
+    bodies = len(CONDITIONABLE_BODIES)
+    per_body = torch.cat((s[..., :bodies, :1].expand(*s.shape[:-2], bodies, 6),
+                          s[..., :bodies, 1:].expand(*s.shape[:-2], bodies, 12)), -1)
+    root = torch.cat((s[..., bodies, :1].expand(*s.shape[:-2], 3), s[..., bodies, 1:].expand(*s.shape[:-2], 2)), -1)
+    return torch.cat((per_body.flatten(-2), root, visible.unsqueeze(-1)), -1) & visible.unsqueeze(-1)
+
+
 def encode_targets(frames: TargetFrames, ctx: PriorState, bodies: list[int]) -> dict:
     """The ("prior", ...) target entries from world-frame frames and the current state.
 
@@ -132,19 +145,19 @@ def encode_targets(frames: TargetFrames, ctx: PriorState, bodies: list[int]) -> 
     rel_root = ctx.to_heading_frame((frames.pos - root).reshape(n, -1, 3)).view(n, t, -1, 3)
     rot_rel = tan_norm(cur_rot.transpose(-1, -2) @ frames.rot)
     rot_heading = tan_norm(inv_heading @ frames.rot)
-    slots = frames.slots
-    translation = torch.cat((rel_body, rel_root), -1) * slots[:, :, :ROOT, TRANSLATION, None]
-    rotation = torch.cat((rot_rel, rot_heading), -1) * slots[:, :, :ROOT, ROTATION, None]
-    velocity = ctx.to_heading_frame(frames.root_vel) * slots[:, :, ROOT, TRANSLATION, None]
+    translation = torch.cat((rel_body, rel_root), -1)
+    rotation = torch.cat((rot_rel, rot_heading), -1)
+    velocity = ctx.to_heading_frame(frames.root_vel)
     yaw = frames.root_yaw - ctx.heading.unsqueeze(-1)
-    heading = torch.stack((torch.cos(yaw), torch.sin(yaw)), -1) * slots[:, :, ROOT, ROTATION, None]
+    heading = torch.stack((torch.cos(yaw), torch.sin(yaw)), -1)
     features = torch.cat(
         (torch.cat((translation, rotation), -1).reshape(n, t, -1), velocity, heading, frames.time.unsqueeze(-1)), -1
     )
     visible = frames.visible
+    slots = (frames.slots & visible[..., None, None]).reshape(n, t, -1)
     return {
-        TARGETS: (features * visible.unsqueeze(-1)).float(),
-        TARGET_SLOTS: (slots & visible[..., None, None]).reshape(n, t, -1),
+        TARGETS: (features * feature_mask(slots, visible)).float(),
+        TARGET_SLOTS: slots,
         TARGET_MASK: visible,
     }
 

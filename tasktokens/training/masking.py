@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK
+from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK, feature_mask
 
 FEW_ENTRIES = (3, 0.1)  # (at most this many entries, with this probability) when a mask is redrawn
 GAP_STEPS = 11  # the longest time gap, in steps
@@ -118,19 +118,5 @@ def show_targets(td: TensorDictBase, slots: torch.Tensor, token: torch.Tensor) -
     shown = shown.flatten(2) & td.get(TARGET_SLOTS) & visible.unsqueeze(-1)
     td.set(TARGET_SLOTS, shown)
     td.set(TARGET_MASK, visible)
-    td.set(TARGETS, td.get(TARGETS) * _feature_mask(shown, visible).to(td.get(TARGETS).dtype))
+    td.set(TARGETS, td.get(TARGETS) * feature_mask(shown, visible).to(td.get(TARGETS).dtype))
     return td
-
-
-def _feature_mask(slots: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-    """(N, T, F) keep-mask of target features from the (N, T, 2*ENTRIES) slot bits (layout of
-    envs/priors.py: per body 6 translation then 12 rotation features, root 3 + 2, then time)."""
-    from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES
-
-    n, t = visible.shape
-    bodies = len(CONDITIONABLE_BODIES)
-    s = slots.view(n, t, ENTRIES, 2)
-    per_body = torch.cat((s[:, :, :bodies, :1].expand(-1, -1, -1, 6), s[:, :, :bodies, 1:].expand(-1, -1, -1, 12)), -1)
-    root = torch.cat((s[:, :, bodies, :1].expand(-1, -1, 3), s[:, :, bodies, 1:].expand(-1, -1, 2)), -1)
-    keep = torch.cat((per_body.reshape(n, t, bodies * BODY_FEATURES), root, visible.unsqueeze(-1)), -1)
-    return keep
