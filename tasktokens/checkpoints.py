@@ -102,6 +102,21 @@ def check_run_dir(run_dir: str | Path) -> Path:
     return run_dir
 
 
+CHECKPOINT_KINDS = ("task", "expert", "bfm")
+
+
+def checkpoint_kind(record: dict) -> str:
+    """What a checkpoint record is, from its keys: "task" (`tasktokens train`: task metadata),
+    "expert" (a stage-1 tracking expert: an actor, no task), "bfm" (a BFM: a format version)."""
+    if (record.get("metadata") or {}).get("task"):
+        return "task"
+    if "actor" in record:
+        return "expert"
+    if "format_version" in record:
+        return "bfm"
+    raise CheckpointError(f"a checkpoint of none of the kinds {CHECKPOINT_KINDS} (keys {sorted(record)[:6]})")
+
+
 @contextmanager
 def run_dir_lock(run_dir: str | Path) -> Iterator[None]:
     """Hold `run_dir` for one trainer: a second one on the same directory is refused with a line

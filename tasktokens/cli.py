@@ -191,7 +191,7 @@ def _trained_bfm(checkpoint: str, bfm_path: str | None):
 def _eval_tracking(args: argparse.Namespace) -> None:
     import json
 
-    from tasktokens.checkpoints import load_checkpoint
+    from tasktokens.checkpoints import checkpoint_kind, load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import content_hash
     from tasktokens.training import evaluate as ev
@@ -199,10 +199,10 @@ def _eval_tracking(args: argparse.Namespace) -> None:
     steps = ev.MAX_STEPS if args.steps is None else args.steps
     record = load_checkpoint(args.checkpoint)
     motion = MotionLibrary(path=args.motion)
-    task_checkpoint = isinstance(record, dict) and bool((record.get("metadata") or {}).get("task"))
-    if args.bfm is not None and not task_checkpoint:
+    kind = checkpoint_kind(record)
+    if args.bfm is not None and kind != "task":
         raise ValueError("--bfm is for a task checkpoint (of `tasktokens train`)")
-    if not task_checkpoint and isinstance(record, dict) and "actor" in record:
+    if kind == "expert":
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
         env = make_env("tracking", 1, motion=motion)
@@ -210,7 +210,7 @@ def _eval_tracking(args: argparse.Namespace) -> None:
         runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps)}
         zero_shot, bfm_hash = None, None
     else:
-        if task_checkpoint:
+        if kind == "task":
             bfm, which = _trained_bfm(args.checkpoint, args.bfm)
             print(f"evaluating {which}")
         else:
@@ -339,10 +339,9 @@ def _policy(args: argparse.Namespace):
 def _eval(args: argparse.Namespace) -> None:
     import json
 
-    import numpy as np
 
     from tasktokens.training.naturalness import NaturalnessReference
-    from tasktokens.training.task_eval import evaluate_task
+    from tasktokens.training.task_eval import evaluate_task, seeds_summary
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
     if args.checkpoint and args.jc:
@@ -366,13 +365,10 @@ def _eval(args: argparse.Namespace) -> None:
               f"fell in {result['fall_rate']:.1%} of the episodes, naturalness {result['naturalness']:.3f} "
               "(distance to the clips' motion; 0: theirs)")
         runs.append({"checkpoint": checkpoint, **result})
-    report = {"task": kind[0], "policy": kind[1]}
-    if len(runs) == 1:
-        report.update({k: v for k, v in runs[0].items() if k != "checkpoint"})
-    else:  # the mean over the runs, as the paper reports its seeds
-        rates = np.array([r["success_rate"] for r in runs])
-        report.update(success_rate=float(rates.mean()), success_rate_std=float(rates.std()), runs=runs)
-        print(f"{kind[0]} / {kind[1]}, {len(runs)} runs: success {rates.mean():.1%} +- {rates.std():.1%} (std)")
+    report = {"task": kind[0], "policy": kind[1], **seeds_summary(runs)}
+    if len(runs) > 1:
+        print(f"{kind[0]} / {kind[1]}, {len(runs)} runs: success {report['success_rate']:.1%} "
+              f"+- {report['success_rate_std']:.1%} (std)")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(report, f, indent=1)

@@ -100,3 +100,15 @@ def _act(policy, td: TensorDictBase) -> TensorDictBase:
     if keys.ACTION not in out.keys():
         raise ValueError(f"the policy wrote no {keys.ACTION!r} entry")
     return out  # the env clips finite actions to its range itself
+
+
+def seeds_summary(runs: list[dict]) -> dict:
+    """One method's evaluations (its seeds) as the paper reports them: one run's figures, or the
+    mean and the (population) std of the success rates with every run kept under "runs"."""
+    if len(runs) == 1:
+        return {k: v for k, v in runs[0].items() if k != "checkpoint"}
+    rates = [r["success_rate"] for r in runs]
+    mean = sum(rates) / len(rates)
+    return {"success_rate": mean, "success_rate_std": (sum((r - mean) ** 2 for r in rates) / len(rates)) ** 0.5,
+            "runs": runs}
+

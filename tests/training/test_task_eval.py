@@ -67,3 +67,23 @@ def test_per_window_outcomes_carry_the_goal_each_window_was_measured_on():
     reset_speed = make_env("direction", 4, seed=0, eval=True).reset()["task", "goal"][:, 2]
     torch.testing.assert_close(result["window_goals"][:4, 2], reset_speed)
     assert not torch.equal(result["window_goals"][4:, 2], reset_speed)  # the second segments' new goals
+
+
+def test_seeds_are_summarised_as_the_paper_reports_them():
+    from tasktokens.training.task_eval import seeds_summary
+
+    one = seeds_summary([{"checkpoint": "a", "success_rate": 0.4, "windows": 256.0}])
+    assert one == {"success_rate": 0.4, "windows": 256.0}
+    many = seeds_summary([{"success_rate": 0.2}, {"success_rate": 0.6}])
+    assert many["success_rate"] == pytest.approx(0.4) and many["success_rate_std"] == pytest.approx(0.2)
+    assert len(many["runs"]) == 2
+
+
+def test_a_checkpoints_kind_is_read_from_its_keys():
+    from tasktokens.checkpoints import CheckpointError, checkpoint_kind
+
+    assert checkpoint_kind({"metadata": {"task": "reach"}, "actor": {}}) == "task"
+    assert checkpoint_kind({"actor": {}, "metadata": {}}) == "expert"
+    assert checkpoint_kind({"format_version": 1, "state_dict": {}}) == "bfm"
+    with pytest.raises(CheckpointError, match="none of the kinds"):
+        checkpoint_kind({"weights": 1})
