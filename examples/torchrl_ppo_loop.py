@@ -1,5 +1,7 @@
 """A stock torchrl PPO loop (the shape of torchrl's sota-implementations/ppo/ppo_mujoco.py) with
-Task Tokens plugged in: only the env, actor and critic lines are tasktokens'.
+Task Tokens plugged in: only the env, actor and critic lines are tasktokens', and the line that
+feeds the critic's value normaliser its targets once a batch (torchrl's ClipPPOLoss and GAE do not
+update it; without that line the critic is a plain, unnormalised one).
 
     python examples/torchrl_ppo_loop.py --frames 500000
 """
@@ -26,6 +28,7 @@ frames_per_batch, minibatch, epochs = args.envs * 32, min(512, args.envs * 32), 
 env = make_env("direction", args.envs, seed=0, priors="jc")  # tasktokens
 actor = make_task_token_actor(env, load_bfm(args.bfm), log_std=-4.0)  # tasktokens
 critic = make_critic(env, hidden=(512, 512))  # tasktokens
+value_norm = critic.module  # tasktokens: the critic's value normaliser (NormalizedValue), fed the targets below
 
 collector = Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=args.frames)
 buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(),
@@ -37,9 +40,11 @@ optim = torch.optim.Adam(loss_module.parameters(), lr=1e-4)  # the frozen BFM ha
 
 bar = tqdm(total=args.frames)
 for data in collector:
-    for _ in range(epochs):
+    for epoch in range(epochs):
         with torch.no_grad():
             advantage(data)
+        if epoch == 0:
+            value_norm.update_targets(data["value_target"])  # tasktokens: value normalisation, once a batch
         buffer.extend(data.reshape(-1))
         for batch in buffer:
             losses = loss_module(batch)
@@ -52,4 +57,5 @@ for data in collector:
     bar.update(data.numel())
     bar.set_postfix(reward=f"{data['next', 'reward'].mean():.3f}")
 collector.shutdown()
-print(f"done: {args.frames} frames, last batch reward/step {data['next', 'reward'].mean():.3f}")
+print(f"done: {args.frames} frames, last batch reward/step {data['next', 'reward'].mean():.3f}, value "
+      f"normalisation over {int(value_norm.targets.count)} targets (mean {float(value_norm.targets.mean):.3f})")

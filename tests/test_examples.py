@@ -13,7 +13,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 @pytest.mark.parametrize("script, args, expect", [
     ("train_task_token.py", ["--frames", "128", "--envs", "4", "--eval-envs", "2"], "eval success"),
     ("compose_actor.py", ["--steps", "5"], "trainable parameters"),
-    ("torchrl_ppo_loop.py", ["--frames", "128", "--envs", "4"], "done: 128 frames"),
+    ("torchrl_ppo_loop.py", ["--frames", "128", "--envs", "4"], "value normalisation over 128 targets"),
 ])
 def test_example_runs(script, args, expect, tiny_bfm_path, tmp_path):
     done = subprocess.run([sys.executable, str(EXAMPLES / script), "--bfm", str(tiny_bfm_path), *args],
