@@ -6,6 +6,9 @@ spelling the strings, so that a rename happens in one place.
 
 # Standard torchrl keys, named here so that modules import them from one place.
 ACTION = "action"
+LOC = "loc"  # a Gaussian policy's mean and std, before torchrl samples the action
+SCALE = "scale"
+VALUE_TARGET = "value_target"  # what torchrl's GAE writes
 REWARD = "reward"
 DONE = "done"
 TERMINATED = "terminated"
@@ -38,9 +41,15 @@ SUCCESS_VALID = "success_valid"  # ...where this is True (no window closed elsew
 SUCCESS_1S = (TASK, "success_1s")
 SUCCESS_1S_VALID = (TASK, "success_1s_valid")
 TASK_ERROR = "task_error"  # the task's continuous error (speed error, hand distance, ...)
+TASK_BODY_POS = (TASK, "body_pos")  # egocentric head and pelvis positions (the task encoder's and critic's)
+TASK_TOKENS = ("tokens", "task")  # the task encoder's output, the BFM's extra tokens
 
 # Prior tokens' raw inputs (sparse future targets, text); the layout is in envs/priors.py.
 PRIOR = "prior"
+
+# A distillation batch: the unmasked future the posterior reads, the expert's action label.
+FUTURE = "future"
+LABEL = "label"
 
 # Transforms that make_env adds.
 EPISODE_REWARD = "episode_reward"

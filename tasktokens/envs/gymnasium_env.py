@@ -31,7 +31,7 @@ from tasktokens.envs.factory import make_env
 from tasktokens.envs.priors import TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK
 from tasktokens.names import TRAINABLE_TASKS
 
-OBSERVED = {"observation": keys.OBSERVATION, "goal": keys.TASK_GOAL, "body_pos": (keys.TASK, "body_pos")}
+OBSERVED = {"observation": keys.OBSERVATION, "goal": keys.TASK_GOAL, "body_pos": keys.TASK_BODY_POS}
 PRIORS = {"targets": TARGETS, "target_slots": TARGET_SLOTS, "target_mask": TARGET_MASK, "text": TEXT,
           "text_mask": TEXT_MASK}
 

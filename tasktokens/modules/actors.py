@@ -24,7 +24,7 @@ from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel
 from tasktokens.modules.normalized_mlp import NormalizedMLP, NormalizedValue
 from tasktokens.modules.task_encoder import TaskEncoder
 
-TASK_TOKENS = ("tokens", "task")
+TASK_TOKENS = keys.TASK_TOKENS
 PRIOR_INPUTS = {name: key for name, key in BFM_INPUTS.items() if name != "observation"}
 
 
@@ -103,7 +103,7 @@ def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
         raise ValueError('the J.C.-only baseline needs an env with priors (make_env(..., priors="jc"))')
     _refuse_rewritten_bfm_inputs(env)
     head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm),
-                            in_keys=bfm_head_in_keys(True, False), out_keys=["loc", "scale"])
+                            in_keys=bfm_head_in_keys(True, False), out_keys=[keys.LOC, keys.SCALE])
     return _normal_actor(env, head)
 
 
@@ -125,12 +125,12 @@ def make_mlp_actor(env, hidden: Sequence[int] = (1024, 512), log_std: float = -2
     in_keys = [keys.OBSERVATION, keys.TASK_GOAL, TASK_BODY_POS]
     size = sum(env.observation_spec[k].shape[-1] for k in in_keys)
     module = TensorDictModule(GaussianMLP(size, env.action_spec.shape[-1], hidden, log_std), in_keys=in_keys,
-                              out_keys=["loc", "scale"])
+                              out_keys=[keys.LOC, keys.SCALE])
     return _normal_actor(env, module)
 
 
 def _normal_actor(env, module) -> ProbabilisticActor:
-    return ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+    return ProbabilisticActor(module, in_keys=[keys.LOC, keys.SCALE], distribution_class=IndependentNormal,
                               spec=env.full_action_spec_unbatched, return_log_prob=True)
 
 
@@ -140,8 +140,8 @@ def _actor(env, bfm, hidden, num_tokens, log_std) -> ProbabilisticActor:
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
                                in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])
     head = TensorDictModule(BFMPolicyHead(bfm, log_std=log_std), in_keys=bfm_head_in_keys(_has_priors(env), True),
-                            out_keys=["loc", "scale"])
-    return _normal_actor(env, TensorDictSequential(encoder, head, selected_out_keys=["loc", "scale"]))
+                            out_keys=[keys.LOC, keys.SCALE])
+    return _normal_actor(env, TensorDictSequential(encoder, head, selected_out_keys=[keys.LOC, keys.SCALE]))
 
 
 def make_critic(env, hidden: Sequence[int] = (1024, 1024, 1024)) -> ValueOperator:

@@ -54,8 +54,8 @@ def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: 
     """The expert policy for a tracking env; writes action, action_log_prob, loc, scale."""
     action_size = env.action_spec.shape[-1]
     module = TensorDictModule(ResidualGaussian(_input_size(env), action_size, hidden, init_log_std),
-                              in_keys=[*EXPERT_INPUTS, REF_ACTION], out_keys=["loc", "scale"])
-    return ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+                              in_keys=[*EXPERT_INPUTS, REF_ACTION], out_keys=[keys.LOC, keys.SCALE])
+    return ProbabilisticActor(module, in_keys=[keys.LOC, keys.SCALE], distribution_class=IndependentNormal,
                               spec=env.full_action_spec_unbatched, return_log_prob=True)
 
 
@@ -98,12 +98,12 @@ class ExpertPerClip(TensorDictModuleBase):
         self.experts = nn.ModuleList(experts)
         self.register_buffer("assignment", assignment)
         self.in_keys = list(dict.fromkeys([k for e in experts for k in e.in_keys] + [CLIP]))
-        self.out_keys = ["loc"]
+        self.out_keys = [keys.LOC]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         chosen = self.assignment[tensordict.get(CLIP).reshape(-1)]
-        locs = torch.stack([e(tensordict.clone()).get("loc") for e in self.experts])  # (experts, N, actions)
-        return tensordict.set("loc", locs[chosen, torch.arange(len(chosen))])
+        locs = torch.stack([e(tensordict.clone()).get(keys.LOC) for e in self.experts])  # (experts, N, actions)
+        return tensordict.set(keys.LOC, locs[chosen, torch.arange(len(chosen))])
 
 
 def make_labeller(env, expert: str | Path | dict, specialists: Sequence[tuple[Sequence[str], str | Path]] = (),

@@ -136,7 +136,7 @@ def _refresh_normalizers(student: BehaviorFoundationModel, batch: TensorDictBase
     student.train()
     inputs = {k: v for k, v in batch.items() if k in BFM_INPUTS}
     student.tokens(**inputs)
-    student.posterior_residual(inputs["observation"], batch["future"])
+    student.posterior_residual(inputs["observation"], batch[keys.FUTURE])
     student.decoder_norm(inputs["observation"])
     student.eval()
 
@@ -200,10 +200,10 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                     fresh = int(episode_start.sum())
                     eps[episode_start] = torch.randn(fresh, eps.shape[1], generator=generator)
                     with torch.no_grad():
-                        label = expert(td.clone()).get("loc")
+                        label = expert(td.clone()).get(keys.LOC)
                         mean = student_mean(student, inputs, future, eps, config.rollout_latent)
                         action = rollout_action(mean, label, config, frames, generator)
-                    records.append(TensorDict({**inputs, "future": future, "label": label}, batch_size=[n]))
+                    records.append(TensorDict({**inputs, keys.FUTURE: future, keys.LABEL: label}, batch_size=[n]))
                     out, td = env.step_and_maybe_reset(td.set(keys.ACTION, action))
                     episode_start = out["next", keys.DONE].reshape(n)
                 batch = torch.cat(records)
@@ -211,7 +211,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 for _ in range(config.epochs):
                     for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
                         mb = batch[idx]
-                        losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get("future"), mb.get("label"), beta,
+                        losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get(keys.FUTURE), mb.get(keys.LABEL), beta,
                                          config.kl_free_nats)
                         optimizer.zero_grad()
                         losses["loss"].backward()

@@ -72,7 +72,7 @@ def expert_policy(expert) -> Policy:
 
     def act(td: TensorDictBase) -> torch.Tensor:
         with torch.no_grad():
-            return expert(td.clone()).get("loc")
+            return expert(td.clone()).get(keys.LOC)
 
     return act
 

@@ -88,16 +88,16 @@ class PPOConfig:
 
 
 @torch.no_grad()
-def _refresh_normalizers(modules, data: TensorDictBase) -> None:
+def _refresh_normalizers(modules, data: TensorDictBase, value_norm: NormalizedValue | None) -> None:
     """One training-mode pass over the batch, which updates the running input statistics only;
-    and the value-target statistics of a value-normalising critic."""
+    and the value-target statistics of the loss's value normaliser."""
     flat = data.reshape(-1)
     for module in modules:
         module.train()
         module(flat.clone())
         module.eval()
-        for value_head in (m for m in module.modules() if isinstance(m, NormalizedValue)):
-            value_head.update_targets(flat.get("value_target"))
+    if value_norm is not None:
+        value_norm.update_targets(flat.get(keys.VALUE_TARGET))
 
 
 def _episode_stats(data: TensorDictBase) -> dict[str, float]:
@@ -262,7 +262,7 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
         with save_at_exit(save):
             for data in collector:
                 losses = ppo_update(data, gae, loss, optimizer, buffer, config)
-                _refresh_normalizers((actor, critic), data)
+                _refresh_normalizers((actor, critic), data, getattr(loss, "value_norm", None))
                 collector.update_policy_weights_()
                 before, frames = frames, frames + data.numel()
                 stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),

@@ -10,7 +10,7 @@ from torchrl.data import Composite, Unbounded
 from tasktokens import keys
 from tasktokens.envs.tasks.base import StepContext
 
-TASK_BODY_POS = (keys.TASK, "body_pos")
+TASK_BODY_POS = keys.TASK_BODY_POS
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
