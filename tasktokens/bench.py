@@ -223,3 +223,31 @@ def write_section(path: str, name: str, body: str) -> None:
         text = text.rstrip() + "\n\n" + block + "\n"
     with open(path, "w") as f:
         f.write(text)
+
+
+def write_env_results(path: str, sizes: tuple[int, ...], rounds: int, seconds: float, no_gym: bool,
+                      elapsed: float, table: str) -> None:
+    """The env-throughput section of RESULTS.md, with the command that measures it and what it compares."""
+    command = (f"tasktokens bench --sizes {','.join(map(str, sizes))} --rounds {rounds} --seconds {seconds} "
+               f"--results {path}{' --no-gym' if no_gym else ''}")
+    details = (
+        f"medians of {rounds} alternating rounds of {seconds} s each. Raw = `mujoco.batch` / `mujoco.rollout` "
+        "stepping the same model with the same threads and 4 substeps, no Python beyond the controls "
+        "(HumanoidEnv / raw divides by the faster of the two). HumanoidEnv (bare, and as make_env returns it "
+        "with StepCounter and RewardSum) is stepped as a torchrl collector steps it (`step_and_maybe_reset`, "
+        "with partial resets of the envs that fell, which under random actions happens at nearly every step)"
+    )
+    write_results(path, "env_throughput", "Env throughput (control steps/s, random actions)", command, details,
+                  elapsed, table)
+
+
+def write_task_results(path: str, tasks: tuple[str, ...], num_envs: int, rounds: int, seconds: float,
+                       elapsed: float, table: str) -> None:
+    """The task-overhead section of RESULTS.md."""
+    command = (f"tasktokens bench --tasks {','.join(tasks)} --sizes {num_envs} --rounds {rounds} --seconds {seconds} "
+               f"--results {path}")
+    details = (f"medians of {rounds} alternating rounds; each task's goal, reward, success and observation work "
+               "against the plain env (the upright task)")
+    write_results(path, "task_overhead", "Task overhead (bare HumanoidEnv steps/s with each task, random actions)",
+                  command, details, elapsed, table)
+

@@ -41,13 +41,8 @@ def _bench_tasks(args: argparse.Namespace) -> None:
     table = bench.format_task_table(bench.task_rates(args.tasks, n, args.rounds, args.seconds), n)
     print(table)
     if args.results:
-        command = (f"tasktokens bench --tasks {','.join(args.tasks)} --sizes {n} --rounds {args.rounds} "
-                   f"--seconds {args.seconds} --results {args.results}")
-        details = (f"medians of {args.rounds} alternating rounds; each task's goal, reward, success and "
-                   "observation work against the plain env (the upright task)")
-        bench.write_results(args.results, "task_overhead",
-                            "Task overhead (bare HumanoidEnv steps/s with each task, random actions)",
-                            command, details, time.perf_counter() - start, table)
+        bench.write_task_results(args.results, args.tasks, n, args.rounds, args.seconds, time.perf_counter() - start,
+                                 table)
         print(f"wrote {args.results}")
 
 
@@ -65,18 +60,8 @@ def _bench(args: argparse.Namespace) -> None:
     table = bench.format_table(rows)
     print(table)
     if args.results:
-        command = (f"tasktokens bench --sizes {','.join(map(str, args.sizes))} --rounds {args.rounds} "
-                   f"--seconds {args.seconds} --results {args.results}{' --no-gym' if args.no_gym else ''}")
-        details = (
-            f"medians of {args.rounds} alternating rounds of {args.seconds} s each. Raw = `mujoco.batch` / "
-            "`mujoco.rollout` stepping the same model with the same threads and 4 substeps, no Python beyond "
-            "the controls (HumanoidEnv / raw divides by the faster of the two). HumanoidEnv (bare, and as "
-            "make_env returns it with StepCounter and RewardSum) is stepped as a torchrl collector steps it "
-            "(`step_and_maybe_reset`, with partial resets of the envs that fell, which under random actions "
-            "happens at nearly every step)"
-        )
-        bench.write_results(args.results, "env_throughput", "Env throughput (control steps/s, random actions)",
-                            command, details, time.perf_counter() - start, table)
+        bench.write_env_results(args.results, args.sizes, args.rounds, args.seconds, args.no_gym,
+                                time.perf_counter() - start, table)
         print(f"wrote {args.results}")
 
 
@@ -535,13 +520,8 @@ def _one_line(error: BaseException) -> str:
     return " ".join(text.split())
 
 
-def main(argv: list[str] | None = None) -> None:
-    from tasktokens.checkpoints import RunDirInUse
-
-    expected = (ValueError, OSError, RunDirInUse, ImportError)  # bad input, busy or unwritable dirs, full disks
-    parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
-    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure")
-    sub = parser.add_subparsers(dest="command", required=True)
+def _add_bench_parser(sub) -> None:
+    """The `bench` command's flags."""
     p = sub.add_parser("bench", help="env throughput vs raw MuJoCo and torchrl GymEnv")
     p.add_argument("--sizes", type=_sizes, default=(16, 64, 256), help="env counts, e.g. 16,64,256")
     p.add_argument("--rounds", type=int, default=3)
@@ -551,10 +531,22 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tasks", type=_tasks, default=(), help="instead: each task's env rate vs the plain env, "
                    "at the first of --sizes, e.g. direction,steering,reach")
     p.set_defaults(func=_bench)
+
+
+def _add_tasks_parser(sub) -> None:
+    """The `tasks` command's flags."""
     p = sub.add_parser("tasks", help="the tasks `train` takes, with their goal and success rule")
     p.set_defaults(func=_list_tasks)
+
+
+def _add_prompts_parser(sub) -> None:
+    """The `prompts` command's flags."""
     p = sub.add_parser("prompts", help="the text prompts whose embeddings ship (others need the [text] extra)")
     p.set_defaults(func=_list_prompts)
+
+
+def _add_pretrain_expert_parser(sub) -> None:
+    """The `pretrain-expert` command's flags."""
     p = sub.add_parser("pretrain-expert", help="stage 1 of BFM pretraining: the tracking expert, by PPO")
     p.add_argument("--run-dir", default="runs/expert")
     p.add_argument("--frames", type=POSITIVE, default=30_000_000)
@@ -573,6 +565,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_expert)
+
+
+def _add_pretrain_distill_parser(sub) -> None:
+    """The `pretrain-distill` command's flags."""
     p = sub.add_parser("pretrain-distill", help="stage 2 of BFM pretraining: DAgger from the expert into the BFM")
     p.add_argument("--expert", default="runs/expert/checkpoint.pt", help="the stage-1 checkpoint")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=None,
@@ -606,6 +602,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_distill)
+
+
+def _add_train_parser(sub) -> None:
+    """The `train` command's flags."""
     p = sub.add_parser("train", help="train a Task Token (or a baseline) on a task")
     p.add_argument("--task", required=True, choices=TRAINABLE_TASKS, help="one of the paper's tasks (`tasktokens tasks` lists them)")
     p.add_argument("--method", default="task_tokens", choices=METHODS)
@@ -627,34 +627,52 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline without network)")
     _add_resume_flags(p)
     p.set_defaults(func=_train)
-    for name, help_text in (("eval", "success rate of a trained policy on the 300-step eval env"),
-                            ("sweep", "policies' success over friction x gravity scales (OOD), one plot"),
-                            ("render", "a headless MP4 of a policy on its task, goal drawn")):
-        p = sub.add_parser(name, help=help_text)
-        if name == "sweep":
-            p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints: one line each")
-            p.add_argument("--jc", default=None, metavar="TASK", help="also: the J.C.-only baseline on TASK")
-        elif name == "eval":
-            p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints; several (one method's "
-                                                         "seeds) also give their mean and std")
-            p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
-        else:
-            p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
-            p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
-        p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the one trained with / shipped)")
-        p.add_argument("--seed", type=int, default=0)
-        if name == "render":
-            p.add_argument("out", help="the .mp4 to write")
-            p.add_argument("--steps", type=POSITIVE, default=300)
-        else:
-            p.add_argument("--envs", type=POSITIVE, default=64, help="eval envs (each one 300-step episode)")
-        if name == "eval":
-            p.add_argument("--out", default=None, help="write the figures as JSON")
-        if name == "sweep":
-            p.add_argument("--friction", type=_factors, default=(0.4, 0.6, 0.8, 1.0, 1.2))
-            p.add_argument("--gravity", type=_factors, default=(1.0, 1.25, 1.5))
-            p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
-        p.set_defaults(func={"eval": _eval, "sweep": _sweep, "render": _render}[name])
+
+
+def _policy_flags(p: argparse.ArgumentParser) -> None:
+    """The flags every command that runs a trained policy shares."""
+    p.add_argument("--bfm", default=None, help="BFM checkpoint (default: the one trained with / shipped)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _add_eval_parser(sub) -> None:
+    """The `eval` command's flags."""
+    p = sub.add_parser("eval", help="success rate of a trained policy on the 300-step eval env")
+    p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints; several (one method's "
+                                                 "seeds) also give their mean and std")
+    p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
+    _policy_flags(p)
+    p.add_argument("--envs", type=POSITIVE, default=64, help="eval envs (each one 300-step episode)")
+    p.add_argument("--out", default=None, help="write the figures as JSON")
+    p.set_defaults(func=_eval)
+
+
+def _add_sweep_parser(sub) -> None:
+    """The `sweep` command's flags."""
+    p = sub.add_parser("sweep", help="policies' success over friction x gravity scales (OOD), one plot")
+    p.add_argument("checkpoint", nargs="*", help="tasktokens train checkpoints: one line each")
+    p.add_argument("--jc", default=None, metavar="TASK", help="also: the J.C.-only baseline on TASK")
+    _policy_flags(p)
+    p.add_argument("--envs", type=POSITIVE, default=64, help="eval envs (each one 300-step episode)")
+    p.add_argument("--friction", type=_factors, default=(0.4, 0.6, 0.8, 1.0, 1.2))
+    p.add_argument("--gravity", type=_factors, default=(1.0, 1.25, 1.5))
+    p.add_argument("--out", default="runs/sweep", help="directory for sweep.csv/json/png")
+    p.set_defaults(func=_sweep)
+
+
+def _add_render_parser(sub) -> None:
+    """The `render` command's flags."""
+    p = sub.add_parser("render", help="a headless MP4 of a policy on its task, goal drawn")
+    p.add_argument("checkpoint", nargs="?", default=None, help="a tasktokens train checkpoint")
+    p.add_argument("--jc", default=None, metavar="TASK", help="instead: the J.C.-only baseline on TASK")
+    _policy_flags(p)
+    p.add_argument("out", help="the .mp4 to write")
+    p.add_argument("--steps", type=POSITIVE, default=300)
+    p.set_defaults(func=_render)
+
+
+def _add_table_parser(sub) -> None:
+    """The `table` command's flags."""
     p = sub.add_parser("table", help="the paper's table: task x method x seed cells at one frame budget, "
                                      "resumable, then TABLE.md and convergence plots")
     p.add_argument("--tasks", type=_csv(TRAINABLE_TASKS), default=list(TRAINABLE_TASKS))
@@ -670,6 +688,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--aggregate-only", action="store_true", help="only read the cells done so far and write the table")
     p.set_defaults(func=_table)
+
+
+def _add_plot_parser(sub) -> None:
+    """The `plot` command's flags."""
     p = sub.add_parser("plot", help="success and return vs frames of training runs, in one PNG")
     p.add_argument("runs", nargs="+", help="run directories, optionally LABEL=DIR; LABEL=DIR,DIR,... draws "
                                            "the runs' (seeds') mean with a +-1 std band")
@@ -678,6 +700,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--baseline", action="append", default=[], metavar="LABEL=EVAL_JSON",
                    help="a `tasktokens eval --out` result drawn as a dashed success line (repeatable)")
     p.set_defaults(func=_plot)
+
+
+def _add_eval_tracking_parser(sub) -> None:
+    """The `eval-tracking` command's flags."""
     p = sub.add_parser("eval-tracking", help="per-clip tracking success of a BFM, a stage-1 expert, or the BFM "
                                              "in a task_tokens/finetune checkpoint (forgetting)")
     p.add_argument("checkpoint")
@@ -689,6 +715,27 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--expert-hidden", type=int, nargs="+", default=None,
                    help="the expert's hidden layers, for a checkpoint that does not record them (default 512 256)")
     p.set_defaults(func=_eval_tracking)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from tasktokens.checkpoints import RunDirInUse
+
+    expected = (ValueError, OSError, RunDirInUse, ImportError)  # bad input, busy or unwritable dirs, full disks
+    parser = argparse.ArgumentParser(prog="tasktokens", description="Task Tokens on a MuJoCo humanoid")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_bench_parser(sub)
+    _add_tasks_parser(sub)
+    _add_prompts_parser(sub)
+    _add_pretrain_expert_parser(sub)
+    _add_pretrain_distill_parser(sub)
+    _add_train_parser(sub)
+    _add_eval_parser(sub)
+    _add_sweep_parser(sub)
+    _add_render_parser(sub)
+    _add_table_parser(sub)
+    _add_plot_parser(sub)
+    _add_eval_tracking_parser(sub)
     args = parser.parse_args(argv)
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")  # torchrl's INFO lines (storage sizes) are not for users
     logging.getLogger("torchrl").setLevel(os.environ["RL_LOGGING_LEVEL"])  # in case torchrl is imported already
