@@ -615,7 +615,8 @@ def _add_train_parser(sub) -> None:
     p.add_argument("--envs", type=POSITIVE, default=None, help="training envs (default: the config's, 64 on CPU)")
     p.add_argument("--frames", type=POSITIVE, default=None, help="frames to train (default: the config's, 5M on CPU)")
     p.add_argument("--run-dir", default=None, help="default: runs/TASK_METHOD")
-    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0,
+                   help="torch threads, and so the env's MuJoCo threads (0: torch's default, all cores)")
     p.add_argument("--seed", type=NON_NEGATIVE, default=0)
     p.add_argument("--eval-every", type=POSITIVE, default=None, help="frames between evaluations (default: the config's)")
     p.add_argument("--eval-envs", type=POSITIVE, default=None, help="envs of the 300-step evaluation (default: the config's)")

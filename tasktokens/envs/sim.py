@@ -67,8 +67,8 @@ class BatchedSim:
         self.model = model
         self.num_sims = num_sims
         self.num_bodies = _tracked_bodies(model)
-        nthread = nthread if nthread is not None else min(torch.get_num_threads(), num_sims)
-        self.batch = mujoco.batch.Batch(model, nsim=num_sims, nthread=nthread, persistent=persistent)
+        self.nthread = nthread if nthread is not None else min(torch.get_num_threads(), num_sims)
+        self.batch = mujoco.batch.Batch(model, nsim=num_sims, nthread=self.nthread, persistent=persistent)
         self.qpos = self.batch.bind("qpos")
         self.qvel = self.batch.bind("qvel")
         self.ctrl = self.batch.bind("ctrl")

@@ -170,3 +170,18 @@ def test_physics_threads_follow_torch_unless_given():
         assert HumanoidEnv(num_envs=4, reset_mode="stand", nthread=2).sim.batch.nthread == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_physics_threads_follow_torchs_unless_given():
+    """A command's --threads sets torch's thread count before the env is built, and with it the
+    MuJoCo threads: the two never add up to more than the cores asked for."""
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        assert make_env("upright", 4, reset_mode="stand").base_env.sim.nthread == 1
+        torch.set_num_threads(2)
+        assert make_env("upright", 4, reset_mode="stand").base_env.sim.nthread == 2
+        assert make_env("upright", 1, reset_mode="stand").base_env.sim.nthread == 1  # at most one per sim
+        assert make_env("upright", 4, reset_mode="stand", nthread=3).base_env.sim.nthread == 3
+    finally:
+        torch.set_num_threads(threads)
