@@ -15,11 +15,10 @@ falls and lies still scores better than PPO's gait, so the score is read beside 
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from tasktokens.envs.motion import MotionLibrary
-from tasktokens.envs.observations import state_observation
+from tasktokens.envs.observations import heading, state_observation
 from tasktokens.envs.rotations import quat_to_matrix_np
 from tasktokens.envs.sim import BodyState
 
@@ -38,7 +37,7 @@ def clip_observations(motion: MotionLibrary) -> list[torch.Tensor]:
         rot = quat_to_matrix_np(state.body_quat.numpy())
         bodies = BodyState(pos=state.body_pos.numpy(), quat=state.body_quat.numpy(), rot=rot,
                            lin_vel=state.body_lin_vel.numpy(), ang_vel=state.body_ang_vel.numpy())
-        out.append(state_observation(bodies, np.arctan2(rot[:, 0, 1, 0], rot[:, 0, 0, 0])))
+        out.append(state_observation(bodies, heading(rot)))
     return out
 
 

@@ -13,7 +13,9 @@ import numpy as np
 import torch
 
 from tasktokens import keys
+from tasktokens.envs.observations import heading
 from tasktokens.envs.priors import TEXT, TEXT_MASK
+from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.text import embed
 
 PROMPTS = ("a person stands still", "a person walks slowly", "a person walks forward", "a person runs forward",
@@ -47,11 +49,10 @@ def prompt_response(policy, env, prompt: str, steps: int) -> dict[str, float]:
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             before = base.sim.body_arrays().pos[:, 0, :2].copy()
-            yaw = np.arctan2(base.sim.body_arrays().rot[:, 0, 1, 0], base.sim.body_arrays().rot[:, 0, 0, 0])
+            yaw = heading(base.sim.body_arrays().rot)
             out, td = env.step_and_maybe_reset(act(td))
             after = base.sim.body_arrays()
             speeds.append(np.linalg.norm(after.pos[:, 0, :2] - before, axis=-1) / base.control_dt)
-            turn = np.arctan2(after.rot[:, 0, 1, 0], after.rot[:, 0, 0, 0]) - yaw
-            turns.append(np.abs(np.remainder(turn + np.pi, 2 * np.pi) - np.pi) / base.control_dt)
+            turns.append(np.abs(wrap_angle(heading(after.rot) - yaw)) / base.control_dt)
             fell |= out["next", keys.FALLEN].squeeze(-1).cpu().numpy()
     return {"speed": float(np.mean(speeds)), "yaw_rate": float(np.mean(turns)), "fell": float(fell.mean())}
