@@ -5,8 +5,10 @@ next to the PPO-from-scratch MLP baseline in the same run.
 
 Per method: a split loop (the rollout stepped by hand, each phase timed: the env's step and reset,
 the actor's sampling forward, then training/ppo.py's update: GAE and the PPO epochs with Adam) and the end-to-end rate of the
-real training loop (torchrl Collector, training/ppo.py) over the same number of frames. Direction
-with J.C. priors, the CPU defaults of `tasktokens train` (64 envs x 32 steps, 4 epochs of 512).
+real training loop (torchrl Collector, training/ppo.py) over the same number of frames, and with
+`--collector-workers K` also with K collector processes (MultiSyncCollector, each stepping 64 / K
+envs). Direction with J.C. priors, the CPU defaults of `tasktokens train` (64 envs x 32 steps, 4
+epochs of 512).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import argparse
 import tempfile
 import time
 from dataclasses import replace
+from functools import partial
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -66,16 +69,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--results", default=None)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    parser.add_argument("--collector-workers", type=int, default=1,
+                        help="also time the training loop with this many collector processes")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    workers = [1] if args.collector_workers == 1 else [1, args.collector_workers]
     start = time.perf_counter()
     config = TaskTokensConfig()
     bfm, bfm_label = _bfm()
     lines = ["| method | trainable params | sim s | policy s | update s | split-loop frames/s | "
-             "train_ppo frames/s |", "|---|---|---|---|---|---|---|"]
+             + " | ".join(f"train_ppo frames/s, {k} collector process{'es' if k > 1 else ''}" for k in workers) + " |",
+             "|---|---|---|---|---|---|" + "---|" * len(workers)]
     for method in ("task_tokens", "ppo"):
         priors = "jc" if method == "task_tokens" else "none"
         rates = []
-        for end_to_end in (False, True):
+        for k in [0, *workers]:  # 0: the split loop
+            end_to_end = k > 0
             env = make_env("direction", config.num_envs, seed=0, priors=priors)
             actor = (make_task_token_actor(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
                      if method == "task_tokens"
@@ -85,7 +96,9 @@ def main() -> None:
                 frames = args.iterations * config.ppo.frames_per_batch
                 with tempfile.TemporaryDirectory() as tmp:
                     out = train_ppo(env, actor, critic, replace(config.ppo, total_frames=frames), tmp, resume=False,
-                                    progress=False, loss=make_ppo_loss(actor, critic))
+                                    progress=False, loss=make_ppo_loss(actor, critic), collector_workers=k,
+                                    env_factory=partial(make_env, "direction", config.num_envs // k, seed=0,
+                                                        priors=priors))
                 rates.append(out["frames"] / out["seconds"])
             else:
                 split = split_rates(env, actor, critic, config, args.iterations)
@@ -93,11 +106,13 @@ def main() -> None:
             env.close()
         total = split["sim"] + split["policy"] + split["update"]
         lines.append(f"| {method} | {trainable:,} | {split['sim']:.2f} | {split['policy']:.2f} | "
-                     f"{split['update']:.2f} | {split['frames'] / total:,.0f} | {rates[0]:,.0f} |")
+                     f"{split['update']:.2f} | {split['frames'] / total:,.0f} | "
+                     + " | ".join(f"{r:,.0f}" for r in rates) + " |")
         print(lines[-1], flush=True)
     table = "\n".join(lines)
     if args.results:
-        command = f"python benchmarks/task_tokens_throughput.py --iterations {args.iterations} --results {args.results}"
+        command = (f"python benchmarks/task_tokens_throughput.py --iterations {args.iterations} --threads {args.threads} "
+                   f"--collector-workers {args.collector_workers} --results {args.results}")
         details = (f"Direction, 64 envs x 32 steps, 4 epochs of 512, {torch.get_num_threads()} torch threads; "
                    f"Task Tokens on {bfm_label} (d {bfm.config.width}, {bfm.config.layers} layers); trainable "
                    f"params = actor + critic; {args.iterations} iterations ({args.iterations * config.ppo.frames_per_batch}"

@@ -104,8 +104,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
     from tasktokens.training.ppo import PPOConfig, train_ppo
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    _set_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
     hidden = tuple(args.hidden)
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
@@ -141,9 +140,9 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     from tasktokens.training.distill import DistillConfig, distill
 
     _stop_on_sigterm()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text", motion=MotionLibrary(path=args.motion))
+    _set_threads(args.threads)
+    env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text",
+                   motion=MotionLibrary(args.clips, path=args.motion))
     expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
@@ -258,6 +257,27 @@ def _count(minimum: int):
 
 
 POSITIVE, NON_NEGATIVE = _count(1), _count(0)
+def _device(text: str) -> str:
+    """A --device that torch knows and this machine has."""
+    import torch
+
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"not a torch device: {text!r} (cpu, cuda, cuda:1, ...)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise argparse.ArgumentTypeError(f"{text!r}: this machine has no CUDA device (torch {torch.__version__})")
+    return text
+
+
+THREADS_HELP = ("torch threads, and so the env's MuJoCo threads (0: the cores not busy at start, the core count "
+                "less the 1-minute load average; on a busy machine more threads than idle cores is slower)")
+
+
+def _set_threads(threads: int) -> None:
+    from tasktokens.training import set_threads
+
+    set_threads(threads)
 
 
 def _log_std(text: str) -> float | None:
@@ -273,13 +293,10 @@ def _log_std(text: str) -> float | None:
 def _train(args: argparse.Namespace) -> None:
     from dataclasses import replace
 
-    import torch
-
     from tasktokens.training.task_tokens import TaskTokensConfig, train_task
 
     _stop_on_sigterm()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    _set_threads(args.threads)
     config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
     if args.envs is not None:
         batch = args.envs * 32
@@ -300,7 +317,8 @@ def _train(args: argparse.Namespace) -> None:
     config = replace(config, priors=args.priors)
     run_dir = args.run_dir or f"runs/{args.task}_{args.method}"
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
-                        resume=_resume(args, run_dir), wandb=args.wandb)
+                        resume=_resume(args, run_dir), wandb=args.wandb, collector_workers=args.collector_workers,
+                        device=args.device)
     if result.get("already_complete"):
         print(f"{run_dir} is already complete at {result['frames']:,} frames (--restart trains it again, "
               "a larger --frames continues it)")
@@ -471,14 +489,11 @@ def _list_prompts(args: argparse.Namespace) -> None:
 
 
 def _table(args: argparse.Namespace) -> None:
-    import torch
-
     from tasktokens.training import table as tb
     from tasktokens.training.task_tokens import TaskTokensConfig
 
     _stop_on_sigterm()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    _set_threads(args.threads)
     root, out = Path(args.root), Path(args.out)
     command = (f"tasktokens table --tasks {','.join(args.tasks)} --methods {','.join(args.methods)} --seeds {args.seeds} "
                f"--other-seeds {args.other_seeds} --frames {args.frames} --eval-envs {args.eval_envs} --root {args.root} "
@@ -561,7 +576,7 @@ def _add_pretrain_expert_parser(sub) -> None:
     p.add_argument("--init", default=None, help="warm start: a stage-1 checkpoint whose weights start a new run")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
-    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch and physics threads (0: torch's default)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_expert)
@@ -596,9 +611,11 @@ def _add_pretrain_distill_parser(sub) -> None:
     p.add_argument("--kl-free-nats", type=_non_negative_float, default=0.0,
                    help="free bits: the KL is not penalised below this many nats (0: always)")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
+    p.add_argument("--clips", nargs="+", default=None,
+                   help="distill on these clips (and their mirrors) only: those the labellers track")
     p.add_argument("--paper", action="store_true", help="the paper-size BFM (a GPU config)")
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
-    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
     p.add_argument("--seed", type=int, default=0)
     _add_resume_flags(p)
     p.set_defaults(func=_pretrain_distill)
@@ -615,8 +632,12 @@ def _add_train_parser(sub) -> None:
     p.add_argument("--envs", type=POSITIVE, default=None, help="training envs (default: the config's, 64 on CPU)")
     p.add_argument("--frames", type=POSITIVE, default=None, help="frames to train (default: the config's, 5M on CPU)")
     p.add_argument("--run-dir", default=None, help="default: runs/TASK_METHOD")
-    p.add_argument("--threads", type=NON_NEGATIVE, default=0,
-                   help="torch threads, and so the env's MuJoCo threads (0: torch's default, all cores)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
+    p.add_argument("--device", type=_device, default="cpu",
+                   help="where the networks live and the update runs (cpu, cuda, cuda:1); the envs stay on the CPU")
+    p.add_argument("--collector-workers", type=POSITIVE, default=1,
+                   help="processes stepping the envs (torchrl's MultiSyncCollector), each an equal share of --envs; "
+                        "for machines with more cores than this one's 2")
     p.add_argument("--seed", type=NON_NEGATIVE, default=0)
     p.add_argument("--eval-every", type=POSITIVE, default=None, help="frames between evaluations (default: the config's)")
     p.add_argument("--eval-envs", type=POSITIVE, default=None, help="envs of the 300-step evaluation (default: the config's)")
@@ -686,7 +707,7 @@ def _add_table_parser(sub) -> None:
     p.add_argument("--root", default="reference_runs/table", help="one run directory per cell below it")
     p.add_argument("--out", default="reference_runs/TABLE.md")
     p.add_argument("--nice", type=NON_NEGATIVE, default=10, help="lower the process's priority by this much (0: not)")
-    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
     p.add_argument("--aggregate-only", action="store_true", help="only read the cells done so far and write the table")
     p.set_defaults(func=_table)
 

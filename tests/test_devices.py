@@ -63,3 +63,20 @@ def test_evaluation_makes_its_tensors_on_the_envs_device(device):
     with _strict(device):
         result = evaluate_task(actor, env)
     assert result["windows"] >= 0 and 0.0 <= result["fall_rate"] <= 1.0
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_run_keeps_its_networks_and_update_on_the_device_and_its_envs_on_the_cpu(device, tiny_bfm_path, tmp_path):
+    from tasktokens.training.ppo import PPOConfig
+    from tasktokens.training.task_tokens import TaskTokensConfig, load_policy, make_networks, train_task
+
+    config = TaskTokensConfig(num_envs=4, encoder_hidden=(16,), critic_hidden=(16,), eval_envs=2, eval_steps=70,
+                              ppo=PPOConfig(total_frames=128, frames_per_batch=64, minibatch=32, epochs=1))
+    env = make_env("direction", 4, seed=0, priors="jc")
+    actor, critic = make_networks("task_tokens", env, config, tiny_bfm_path, device=device)
+    assert {p.device.type for p in [*actor.parameters(), *critic.parameters()]} == {device}
+    out = train_task("direction", "task_tokens", tmp_path, config, bfm_path=tiny_bfm_path, device=device,
+                     progress=False)
+    assert out["frames"] == 128 and 0.0 <= out["eval_success_rate"] <= 1.0
+    policy, _ = load_policy(tmp_path / "checkpoint.pt", tiny_bfm_path)  # a GPU run's checkpoint loads on the CPU
+    assert {p.device.type for p in policy.parameters()} == {"cpu"}

@@ -80,6 +80,9 @@ def _table(tmp: Path) -> list[tuple[list[str], str]]:
         (train + ["--eval-envs", "0"], r"argument --eval-envs: must be >= 1"),
         (train + ["--threads", "-1"], r"argument --threads: must be >= 0"),
         (train + ["--envs", "two"], r"argument --envs: expected a whole number, got 'two'"),
+        (train + ["--device", "gpu0"], r"argument --device: not a torch device: 'gpu0'"),
+        *([(train + ["--device", "cuda"], r"argument --device: 'cuda': this machine has no CUDA device")]
+          if not torch.cuda.is_available() else []),
         (["train", "--task", "direction", "--run-dir", str(tmp / "a_file")], r"a_file is a file, not a directory"),
         (["sweep", "--jc", "direction", "--friction", "1.0,-0.4"], r"argument --friction: scale factors must be positive"),
         (["sweep", "--jc", "direction", "--gravity", "nan"], r"argument --gravity: scale factors must be positive"),

@@ -157,6 +157,10 @@ def kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def gait_cycles(model: mujoco.MjModel, real: dict[str, np.ndarray]) -> dict[str, GaitCycle]:
+    """The cycles the recipes use, each with the lowest foot point of its own closed poses: the
+    closure moves the poses near the seam (up to 22 deg on a hinge of the run), so the recorded
+    clip's foot heights there no longer belong to them, and grounding to those raised the run's
+    root by up to 9 cm over two frames once per cycle."""
     cycles = {}
     for name, straighten in CYCLES.items():
         qpos = real[name].astype(np.float64)
@@ -164,8 +168,16 @@ def gait_cycles(model: mujoco.MjModel, real: dict[str, np.ndarray]) -> dict[str,
         cycle = extract_cycle(name, qpos, FPS, ahead, lowest)
         if straighten:
             cycle.turn = 0.0
+        cycle.lowest = cycle_lowest(model, cycle)
         cycles[name] = cycle
     return cycles
+
+
+def cycle_lowest(model: mujoco.MjModel, cycle: GaitCycle) -> np.ndarray:
+    """The lowest foot point of each of the cycle's poses (root at the origin, heading +x)."""
+    n = len(cycle.height)
+    qpos = np.concatenate([np.zeros((n, 2)), cycle.height[:, None], cycle.local_quat, cycle.hinges], axis=1)
+    return kinematics(model, qpos)[1]
 
 
 def stand_pose(model: mujoco.MjModel, walk: GaitCycle) -> StandPose:

@@ -20,14 +20,14 @@ import json
 import math
 import sys
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import EnvBase
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.objectives import ClipPPOLoss
 from torchrl.record.loggers import Logger
@@ -35,7 +35,7 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from tasktokens import keys
-from tasktokens.training import require_at_least
+from tasktokens.training import module_device, require_at_least
 from tasktokens.training.loggers import drop_rows_after
 from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
                                     save_at_exit)
@@ -116,9 +116,9 @@ def _episode_stats(data: TensorDictBase) -> dict[str, float]:
     return stats
 
 
-def minibatch_buffer(config: PPOConfig) -> TensorDictReplayBuffer:
-    """One collected batch, served as minibatches without replacement."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch),
+def minibatch_buffer(config: PPOConfig, device: str | torch.device = "cpu") -> TensorDictReplayBuffer:
+    """One collected batch, served as minibatches without replacement, stored on `device`."""
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(config.frames_per_batch, device=device),
                                   sampler=SamplerWithoutReplacement(), batch_size=config.minibatch)
 
 
@@ -141,24 +141,47 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
     return losses
 
 
+CHECKPOINT_FORMAT = 1  # the train_ppo checkpoint layout this code writes and reads
+
+
+def read_training_checkpoint(path: str | Path) -> dict:
+    """A train_ppo checkpoint, in this code's format (CHECKPOINT_FORMAT); the one place that knows
+    the older ones. Format 0 (no "format" entry: the committed reference runs and experts, written
+    before 2026-12-20) lacked "env" where it had no env state and, in a task checkpoint, the
+    bfm_log_std setting where PPO sampled with the BFM's own sigma; both are filled in. A newer
+    format is refused."""
+    record = load_checkpoint(path)
+    version = record.get("format", 0)
+    if version > CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is a checkpoint of format {version}; this tasktokens reads format "
+                         f"{CHECKPOINT_FORMAT} and older: upgrade tasktokens")
+    if version == 0:
+        record = {**record, "format": CHECKPOINT_FORMAT, "env": record.get("env")}
+        task_config = (record.get("metadata") or {}).get("tasktokens_config")
+        if task_config is not None:
+            task_config.setdefault("bfm_log_std", None)
+    return record
+
+
 def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> int:
     """Load a checkpoint into the env's state (a task's curriculum, a transform's statistics), the
     networks and Adam's moments; returns its frame count and last statistics. The learning rates stay the config's
-    (Adam's saved state would restore the old ones). Checkpoints from before the env state load without it."""
-    record = load_checkpoint(checkpoint)
+    (Adam's saved state would restore the old ones)."""
+    record = read_training_checkpoint(checkpoint)
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
         critic.load_state_dict(record["critic"])
     except RuntimeError as e:  # missing keys or other shapes: not this network's checkpoint
         raise ValueError(f"{checkpoint} does not fit these networks ({str(e).splitlines()[0]} ...); "
                          f"restart (--restart) or use another run directory") from None
-    if "env" in record:
+    if record["env"] is not None:  # None: collected by worker processes
         load_env_state_dict(env, record["env"], checkpoint)
     lrs = [group["lr"] for group in optimizer.param_groups]
     try:
         optimizer.load_state_dict(record["optimizer"])
-    except ValueError as e:  # a checkpoint from before per-network learning rates
-        warnings.warn(f"optimiser state not restored ({e}); Adam's moments start afresh", stacklevel=2)
+    except ValueError as e:
+        raise ValueError(f"{checkpoint}'s optimiser state does not fit these networks ({e}); restart (--restart) "
+                         f"or use another run directory") from None
     for group, lr in zip(optimizer.param_groups, lrs):
         group["lr"] = lr
     return record["frames"], record.get("stats", {})
@@ -176,25 +199,54 @@ def progress_bar(total: int, initial: int, enabled: bool) -> tqdm:
                 mininterval=0.5 if interactive else 30.0, dynamic_ncols=interactive)
 
 
+def make_collector(env, actor, frames_per_batch: int, total_frames: int,
+                   env_factory: Callable[[], EnvBase] | None = None, workers: int = 1):
+    """torchrl's Collector stepping `env` in this process, or with `workers` > 1 its
+    MultiSyncCollector: each worker process steps its own `env_factory()` batch (a share of the
+    envs) with a copy of the policy whose weights follow the trained ones, and the batches are
+    joined along the env dimension, so the update sees the same [envs, steps] layout either way.
+    The workers copy the policy in the mode it has now: put it in eval mode first, or its
+    normalisers move inside the workers with every step."""
+    if workers < 1:
+        raise ValueError(f"collector workers must be >= 1, got {workers}")
+    devices = {"policy_device": module_device(actor), "env_device": env.device, "storing_device": module_device(actor)}
+    if workers == 1:
+        return Collector(env, actor, frames_per_batch=frames_per_batch, total_frames=total_frames,
+                         auto_register_policy_transforms=False, **devices)  # feed-forward: no InitTracker
+    if env_factory is None:
+        raise ValueError("collector workers > 1 need an env_factory: each worker process builds its own envs")
+    return MultiSyncCollector([env_factory] * workers, actor, frames_per_batch=frames_per_batch,
+                              total_frames=total_frames, cat_results=0, use_buffers=True,
+                              auto_register_policy_transforms=False, **devices)
+
+
 def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume: bool = True,
               progress: bool = True, loss: ClipPPOLoss | None = None,
               evaluate: Callable[[], dict[str, float]] | None = None, loggers: Sequence[Logger] = (),
-              metadata: dict | None = None) -> dict:
+              metadata: dict | None = None, env_factory: Callable[[], EnvBase] | None = None,
+              collector_workers: int = 1) -> dict:
     """Train actor and critic on env; returns the last logged statistics (plus frames, seconds).
+
+    With `collector_workers` > 1 the rollouts come from that many processes, each stepping an
+    `env_factory()` batch (make_collector); `env` then serves for specs only, and the checkpoint
+    holds no env state (each resumed worker is seeded afresh from the frame count).
 
     `loss` defaults to make_ppo_loss with the config's loss settings (PPOConfig.loss_settings: the
     one source of them); every "loss_*" entry it returns is summed. Only parameters that require grad are
     optimised (a frozen BFM's are not), the actor's and the critic's at their own learning rates.
+    The update runs where the actor's parameters are (build the loss after moving the networks);
+    the collector hands the env's CPU tensors to that device and stores the batch there.
     The run directory is held for the whole run: a second trainer on it is refused.
     """
     with run_dir_lock(run_dir):
         return _train_ppo(env, actor, critic, config, Path(run_dir), resume, progress, loss, evaluate, loggers,
-                          metadata)
+                          metadata, env_factory, collector_workers)
 
 
 def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: bool, progress: bool,
                loss: ClipPPOLoss | None, evaluate: Callable[[], dict[str, float]] | None,
-               loggers: Sequence[Logger], metadata: dict | None) -> dict:
+               loggers: Sequence[Logger], metadata: dict | None, env_factory: Callable[[], EnvBase] | None,
+               collector_workers: int) -> dict:
     checkpoint = run_dir / "checkpoint.pt"
     if loss is None:
         loss = make_ppo_loss(actor, critic, **config.loss_settings())
@@ -212,7 +264,7 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
         drop_rows_after(run_dir / "ppo", frames)
     torch.manual_seed(config.seed + frames)
     gae = make_gae(critic, config.gamma, config.lmbda)
-    buffer = minibatch_buffer(config)
+    buffer = minibatch_buffer(config, module_device(actor))
     loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
     (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
     total = whole_batches(config.total_frames, config.frames_per_batch)
@@ -238,18 +290,21 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
         evaluated_at = frames
         return results
 
-    collector = Collector(env, actor, frames_per_batch=config.frames_per_batch, total_frames=remaining,
-                          auto_register_policy_transforms=False)  # a feed-forward policy needs no InitTracker
+    # normalisers fixed while collecting and updating (see the module doc); worker processes get
+    # their copy of the policy in the mode it has when the collector is made
+    actor.eval(), critic.eval()
+    collector = make_collector(env, actor, config.frames_per_batch, remaining, env_factory, collector_workers)
+    if collector_workers > 1:
+        collector.set_seed(config.seed + frames)
     hashes = bfm_hashes(actor)
     start = last_save = time.perf_counter()
 
     def save() -> None:
-        atomic_save({"actor": slim_state_dict(actor), "bfm_hashes": hashes, "critic": critic.state_dict(),
-                     "env": env_state_dict(env),
+        atomic_save({"format": CHECKPOINT_FORMAT, "actor": slim_state_dict(actor), "bfm_hashes": hashes,
+                     "critic": critic.state_dict(), "env": env_state_dict(env) if collector_workers == 1 else None,
                      "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
                      "stats": stats, "metadata": metadata or {}}, checkpoint)
 
-    actor.eval(), critic.eval()  # normalisers fixed while collecting and updating; see the module doc
     evaluation = {}
     if evaluate is not None and frames == 0:
         if progress:

@@ -15,7 +15,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tasktokens import keys
-from tasktokens.training import one_torch_thread
+from tasktokens.training import module_device, one_torch_thread
 
 EVAL_ENVS = 64
 
@@ -92,8 +92,12 @@ def evaluate_task(policy, env: EnvBase, steps: int | None = None, seed: int | No
 
 
 def _act(policy, td: TensorDictBase) -> TensorDictBase:
+    """The policy's step on its own device (the env's tensors moved there and its output back)."""
+    device = module_device(policy) if isinstance(policy, torch.nn.Module) else td.device
     with one_torch_thread():  # the same figures whatever the process's thread count
-        out = policy(td)
+        out = policy(td.to(device))
+    if isinstance(out, TensorDictBase):
+        out = out.to(td.device)
     if not isinstance(out, TensorDictBase):
         raise ValueError(f"the policy must return the TensorDict with {keys.ACTION!r} written, "
                          f"got {type(out).__name__}")

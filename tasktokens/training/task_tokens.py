@@ -12,12 +12,13 @@ trains, logs to CSV (and W&B on request), draws curves.png and checkpoints with 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import torch
 
 from tasktokens.names import EVAL_METHODS, METHODS
-from tasktokens.checkpoints import check_run_dir, load_checkpoint
+from tasktokens.checkpoints import check_run_dir
 from tasktokens.modules.frozen import load_slim_state_dict
 from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
@@ -26,7 +27,7 @@ from tasktokens.modules.bfm import load_bfm
 from tasktokens.modules.task_encoder import PAPER_HIDDEN
 from tasktokens.objectives import make_ppo_loss
 from tasktokens.training.plots import plot_runs
-from tasktokens.training.ppo import PPOConfig, train_ppo
+from tasktokens.training.ppo import PPOConfig, read_training_checkpoint, train_ppo
 from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
 
 EVAL_SEED_OFFSET = 10_000  # eval envs draw goals apart from the training envs
@@ -81,11 +82,14 @@ def build_actor(method: str, env, config: TaskTokensConfig, bfm_path: str | Path
     return build(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
 
 
-def make_networks(method: str, env, config: TaskTokensConfig, bfm_path: str | Path | None = None, seed: int = 0):
-    """(actor, critic) of a run, initialised from its seed: torch's own generator starts from a
-    random seed in every process, so without this no two runs, and no two seeds, would be comparable."""
+def make_networks(method: str, env, config: TaskTokensConfig, bfm_path: str | Path | None = None, seed: int = 0,
+                  device: str | torch.device = "cpu"):
+    """(actor, critic) of a run on `device`, initialised from its seed: torch's own generator starts
+    from a random seed in every process, so without this no two runs, and no two seeds, would be
+    comparable (the weights are drawn on the CPU, then moved: the same seed gives the same networks
+    on any device)."""
     torch.manual_seed(seed)
-    return build_actor(method, env, config, bfm_path), make_critic(env, config.critic_hidden)
+    return build_actor(method, env, config, bfm_path).to(device), make_critic(env, config.critic_hidden).to(device)
 
 
 def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
@@ -101,8 +105,10 @@ def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS
 
 def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensConfig = TaskTokensConfig(),
                bfm_path: str | Path | None = None, seed: int = 0, resume: bool = True, progress: bool = True,
-               wandb: bool = False) -> dict:
-    """Train `method` on `task`; returns the PPO loop's last statistics (with the last evaluation)."""
+               wandb: bool = False, collector_workers: int = 1, device: str | torch.device = "cpu") -> dict:
+    """Train `method` on `task`; returns the PPO loop's last statistics (with the last evaluation).
+    `collector_workers` > 1 steps the envs in that many processes, each an equal share of them.
+    `device` holds the networks and runs the update (a GPU); the envs stay on the CPU (MuJoCo)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     run_dir = Path(run_dir)
@@ -111,8 +117,13 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     check_run_dir(run_dir)  # before anything is built: a refusal costs no BFM load and leaves no W&B run behind
     if resume:
         check_resumable(run_dir / "checkpoint.pt", metadata)
+    if collector_workers < 1 or config.num_envs % collector_workers:
+        raise ValueError(f"collector_workers ({collector_workers}) must be >= 1 and divide the env count "
+                         f"({config.num_envs})")
     env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
-    actor, critic = make_networks(method, env, config, bfm_path, seed)
+    env_factory = partial(make_env, task, config.num_envs // collector_workers, seed=seed,
+                          priors=env_priors(method, config.priors))
+    actor, critic = make_networks(method, env, config, bfm_path, seed, device)
     eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
     loss = make_ppo_loss(actor, critic, **config.ppo.loss_settings())
     loggers = ()
@@ -124,7 +135,8 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
         result = train_ppo(env, actor, critic, replace(config.ppo, seed=seed), run_dir, resume=resume,
                            progress=progress, loss=loss,
                            evaluate=lambda: evaluate_task(actor, eval_env, seed=seed + EVAL_SEED_OFFSET),
-                           loggers=loggers, metadata=metadata)
+                           loggers=loggers, metadata=metadata, env_factory=env_factory,
+                           collector_workers=collector_workers)
     finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too; one that never logged has none
         for logger in loggers:
             logger.experiment.finish()
@@ -134,14 +146,12 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
 
 
 def _saved_config(metadata: dict) -> dict:
-    """The TaskTokensConfig fields (less ppo) a checkpoint's metadata holds, lists back to tuples;
-    checkpoints from before bfm_log_std sampled with the BFM's own sigma."""
-    saved = {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
-    return {"bfm_log_std": None, **saved}
+    """The TaskTokensConfig fields (less ppo) a checkpoint's metadata holds, lists back to tuples."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in metadata["tasktokens_config"].items()}
 
 
 def _read_task_checkpoint(checkpoint: str | Path) -> dict:
-    record = load_checkpoint(checkpoint)
+    record = read_training_checkpoint(checkpoint)
     if "task" not in (record.get("metadata") or {}):
         raise ValueError(f"{checkpoint} is not a task checkpoint of `tasktokens train` (no task metadata)")
     return record

@@ -162,16 +162,6 @@ def test_random_action_soak_has_no_nan(motion):
     assert invalid_physics < 64 * 10_000 * 0.01  # blow-ups are rare, and each was recovered
 
 
-def test_physics_threads_follow_torch_unless_given():
-    before = torch.get_num_threads()
-    try:
-        torch.set_num_threads(1)  # what `--threads 1` does: two training jobs then share two cores
-        assert HumanoidEnv(num_envs=4, reset_mode="stand").sim.batch.nthread == 1
-        assert HumanoidEnv(num_envs=4, reset_mode="stand", nthread=2).sim.batch.nthread == 2
-    finally:
-        torch.set_num_threads(before)
-
-
 def test_the_physics_threads_follow_torchs_unless_given():
     """A command's --threads sets torch's thread count before the env is built, and with it the
     MuJoCo threads: the two never add up to more than the cores asked for."""

@@ -41,6 +41,17 @@ def test_a_warped_clip_moves_its_root_as_much_faster_as_its_rate(real):
     assert planar_speed(clips[slow.name]).mean() == pytest.approx(0.7 * 0.98, rel=0.05)  # walk: 0.98 m/s
 
 
+@pytest.mark.parametrize("gait", ["run", "walk"])
+def test_a_synthetic_gait_keeps_the_recorded_root_heights(real, gait):
+    """Grounding follows the closed cycle's own feet: played at its rate, the synthetic gait's
+    pelvis stays in the recorded clip's height range (grounding to the recorded feet once raised
+    the run's by 9 cm at every cycle seam, and no expert could track it)."""
+    recipe = Recipe(f"{gait}_x1", (gait,), 3.0, ("a person moves",), rate=((0, 1.0),))
+    height = build(real, (recipe,))[recipe.name][:, 2]
+    recorded = real[gait][:, 2]
+    assert recorded.min() - 0.01 <= height.min() and height.max() <= recorded.max() + 0.01
+
+
 @pytest.mark.parametrize("name", ["walk_then_run", "walk_then_stop", "stand_then_walk", "run_then_walk"])
 def test_a_blend_is_continuous_in_pose_and_velocity_at_its_seams(real, name):
     """Across the transition (its knots, +-0.2 s) pose and velocity change no faster than in the

@@ -181,3 +181,19 @@ def test_a_noise_ramp_needs_a_noise_and_free_nats_are_checked_when_read(tmp_path
         DistillConfig(noise_ramp_frames=1000)
     cli_fails(["pretrain-distill", "--kl-free-nats", "nan", "--run-dir", str(tmp_path)],
               "argument --kl-free-nats: expected a finite number >= 0")
+
+
+def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
+    from tasktokens.cli import main
+
+    expert = tmp_path / "expert"
+    main(["pretrain-expert", "--run-dir", str(expert), "--clips", "walk", "--frames", "64", "--envs", "4",
+          "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"])
+    flags = ["--expert", str(expert / "checkpoint.pt"), "--frames", "64", "--envs", "4", "--horizon", "16",
+             "--minibatch", "32", "--threads", "1"]
+    main(["pretrain-distill", "--run-dir", str(tmp_path / "student"), "--clips", "walk", "turn_left0", *flags])
+    assert load_bfm(tmp_path / "student" / "student.pt").metrics["frames"] == 64
+    cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", *flags],
+              "unknown clips.*moonwalk")
+    cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
+               "--specialist", f"run={expert / 'checkpoint.pt'}"], "--specialist takes clips of")

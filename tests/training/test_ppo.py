@@ -11,7 +11,7 @@ from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
 import tasktokens.training.ppo as ppo_module
 from tasktokens.checkpoints import load_checkpoint
 from tasktokens.modules.actors import make_critic, make_mlp_actor
-from tasktokens.training.ppo import PPOConfig, _episode_stats, train_ppo
+from tasktokens.training.ppo import CHECKPOINT_FORMAT, PPOConfig, _episode_stats, read_training_checkpoint, train_ppo
 
 
 @pytest.fixture()
@@ -218,3 +218,28 @@ def test_episode_stats_give_the_fall_share_of_the_finished_episodes():
     assert _episode_stats(TensorDict(next=nxt, batch_size=[4]))["episode_fall"] == pytest.approx(1 / 3)
     del nxt[keys.FALLEN]  # an env without the flag: no figure rather than a wrong one
     assert "episode_fall" not in _episode_stats(TensorDict(next=nxt, batch_size=[4]))
+
+
+def test_checkpoints_say_their_format_and_a_newer_one_is_refused(tracking_env, tmp_path):
+    actor, critic = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
+    train_ppo(tracking_env, actor, critic, PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1),
+              tmp_path, progress=False)
+    record = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert record["format"] == CHECKPOINT_FORMAT and record["env"] is not None
+    old = {k: v for k, v in record.items() if k not in ("format", "env")}  # format 0, as committed before
+    torch.save(old, tmp_path / "old.pt")
+    upgraded = read_training_checkpoint(tmp_path / "old.pt")
+    assert upgraded["format"] == CHECKPOINT_FORMAT and upgraded["env"] is None
+    torch.save({**record, "format": CHECKPOINT_FORMAT + 1}, tmp_path / "new.pt")
+    with pytest.raises(ValueError, match=f"new.pt is a checkpoint of format {CHECKPOINT_FORMAT + 1}.*upgrade tasktokens"):
+        read_training_checkpoint(tmp_path / "new.pt")
+
+
+def test_the_committed_reference_checkpoints_read_in_this_format():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for path in ("reference_runs/direction/task_tokens/checkpoint.pt", "reference_runs/direction/ppo/checkpoint.pt"):
+        record = read_training_checkpoint(root / path)
+        assert record["format"] == CHECKPOINT_FORMAT
+        assert "bfm_log_std" in record["metadata"]["tasktokens_config"]

@@ -204,7 +204,7 @@ def test_resuming_refuses_another_runs_checkpoint(trained, tmp_path):
 
 
 @pytest.mark.parametrize("method", ["task_tokens", "ppo"])
-def test_checkpoints_from_before_bfm_log_std_sampled_with_the_bfms_sigma(tmp_path, method):
+def test_a_format_0_checkpoint_without_bfm_log_std_sampled_with_the_bfms_sigma(tmp_path, method):
     from dataclasses import asdict
 
     from tasktokens.training.task_tokens import check_resumable
@@ -213,7 +213,7 @@ def test_checkpoints_from_before_bfm_log_std_sampled_with_the_bfms_sigma(tmp_pat
         fields = {k: v for k, v in asdict(SMALL).items() if k not in ("ppo", "bfm_log_std")}
         return {"task": "direction", "method": method, "seed": 0, "bfm": None, "tasktokens_config": {**fields, **config}}
 
-    torch.save({"metadata": metadata(), "frames": 0}, tmp_path / "old.pt")  # no bfm_log_std saved
+    torch.save({"metadata": metadata(), "frames": 0}, tmp_path / "old.pt")  # format 0: no bfm_log_std saved
     check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=None))
     if method == "ppo":  # reads no BFM: the setting does not matter
         check_resumable(tmp_path / "old.pt", metadata(bfm_log_std=-4.0))
