@@ -25,11 +25,11 @@ import time
 import numpy as np
 import torch
 
-from tasktokens import keys
 from tasktokens.bench import write_results
 from tasktokens.envs.motion import MotionLibrary
-from tasktokens.envs.observations import heading
 from tasktokens.envs.tasks.direction import GRACE_STEPS, SEGMENT_STEPS, SPEED_RANGE, SPEED_TOLERANCE
+from tasktokens.modules.bfm import load_bfm
+from tasktokens.training.controllability import asked_rollout
 from tasktokens.training.task_eval import evaluate_task
 from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
 
@@ -45,8 +45,8 @@ def step_speeds(motion: MotionLibrary, clip: str) -> np.ndarray:
     times = torch.arange(int(motion.num_frames[i]), dtype=torch.double) / motion.fps
     qpos = motion.pose(torch.full_like(times, i, dtype=torch.long), times)[0].numpy()
     velocity = np.diff(qpos[:, :2], axis=0) * motion.fps
-    heading = velocity.mean(0) / np.linalg.norm(velocity.mean(0))
-    return velocity @ heading
+    travel = velocity.mean(0) / np.linalg.norm(velocity.mean(0))
+    return velocity @ travel
 
 
 def gait_rows(motion: MotionLibrary) -> list[str]:
@@ -73,24 +73,14 @@ def speed_bin_rates(result: dict) -> list[str]:
 
 def speed_response(bfm: str | None, num_envs: int, seed: int) -> list[str]:
     """Table 3: per asked speed, the median and quartiles over the envs that never fell of their
-    mean speed along the target from GRACE_STEPS to SEGMENT_STEPS, and how many never fell."""
-    actor, task_name, method, priors = load_eval_policy(None, "direction", bfm)
+    mean speed along the target from GRACE_STEPS to SEGMENT_STEPS, and how many never fell
+    (training/controllability.asked_rollout from Direction's own starts)."""
+    model = load_bfm(bfm)
     rows = ["| asked | speed made (median, quartiles) | envs that never fell |", "|---|---|---|"]
     for asked in ASKED_SPEEDS:
-        env = make_eval_env(task_name, method, priors, num_envs, seed)
-        base, td = env.base_env, env.reset()
-        task, yaw = base.task, heading(base.sim.body_arrays().rot)
-        task.angle[:], task.speed[:] = yaw, asked
-        task.direction[:] = np.stack((np.cos(yaw), np.sin(yaw)), -1)  # the first step's prior is of the drawn goal
-        up, along = np.ones(num_envs, dtype=bool), []
-        for step in range(SEGMENT_STEPS - 1):
-            before = base.sim.body_arrays().pos[:, 0, :2].copy()
-            with torch.no_grad():
-                data, td = env.step_and_maybe_reset(actor(td))
-            up &= ~data["next", keys.FALLEN].squeeze(-1).numpy()
-            if step >= GRACE_STEPS:
-                along.append(((base.sim.body_arrays().pos[:, 0, :2] - before) * task.direction).sum(-1) / base.control_dt)
-        made = np.mean(along, axis=0)[up]
+        rollout = asked_rollout(model, asked, num_envs=num_envs, steps=SEGMENT_STEPS - 1, starts="task", seed=seed)
+        up = ~rollout.fell
+        made = rollout.along[GRACE_STEPS:].mean(0)[up]
         q1, median, q3 = np.percentile(made, (25, 50, 75)) if up.any() else (np.nan,) * 3
         rows.append(f"| {asked:g} m/s | {median:.2f} m/s ({q1:.2f}-{q3:.2f}) | {up.sum()}/{num_envs} |")
         print(rows[-1], flush=True)

@@ -98,12 +98,14 @@ def _stop_on_sigterm() -> None:
 def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
-    _stop_on_sigterm()
     from tasktokens.checkpoints import load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
+    from tasktokens.training.distributed import init_from_env
     from tasktokens.training.ppo import PPOConfig, train_ppo
 
+    _stop_on_sigterm()
+    init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
     hidden = tuple(args.hidden)
@@ -138,8 +140,10 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
     from tasktokens.modules.expert import make_labeller
     from tasktokens.training.distill import DistillConfig, distill
+    from tasktokens.training.distributed import init_from_env
 
     _stop_on_sigterm()
+    init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text",
                    motion=MotionLibrary(args.clips, path=args.motion))
@@ -293,9 +297,11 @@ def _log_std(text: str) -> float | None:
 def _train(args: argparse.Namespace) -> None:
     from dataclasses import replace
 
+    from tasktokens.training.distributed import init_from_env, is_leader
     from tasktokens.training.task_tokens import TaskTokensConfig, train_task
 
     _stop_on_sigterm()
+    init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
     if args.envs is not None:
@@ -319,6 +325,8 @@ def _train(args: argparse.Namespace) -> None:
     result = train_task(args.task, args.method, run_dir, config, bfm_path=args.bfm, seed=args.seed,
                         resume=_resume(args, run_dir), wandb=args.wandb, collector_workers=args.collector_workers,
                         device=args.device)
+    if not is_leader():
+        return  # rank 0 reports for the run
     if result.get("already_complete"):
         print(f"{run_dir} is already complete at {result['frames']:,} frames (--restart trains it again, "
               "a larger --frames continues it)")

@@ -39,10 +39,13 @@ def motion_v2_dir() -> Path:
     return default_motion_dir().with_name("motions_v2")
 
 
-def start_library(starts: str) -> MotionLibrary:
-    """The clips episodes start from: v2's stand, or the core set's straight walks."""
-    if starts not in STARTS:
-        raise ValueError(f"starts must be one of {STARTS}, got {starts!r}")
+def start_library(starts: str) -> MotionLibrary | None:
+    """The clips episodes start from: v2's stand, the core set's straight walks, or ("task")
+    Direction's own starts (its walk and turn frames; None: the env's default library)."""
+    if starts not in (*STARTS, "task"):
+        raise ValueError(f"starts must be one of {(*STARTS, 'task')}, got {starts!r}")
+    if starts == "task":
+        return None
     if starts == "stand":
         return MotionLibrary([STAND_CLIP], mirror=False, path=motion_v2_dir())
     return MotionLibrary(list(WALK_CLIPS))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -36,6 +37,8 @@ from torchrl.record.loggers.csv import CSVLogger
 
 from tasktokens import keys
 from tasktokens.training import require_at_least
+from tasktokens.training.distributed import (RANK_SEED_STRIDE, average_gradients, broadcast_module, gather_batch,
+                                             is_leader, world)
 from tasktokens.training.loggers import drop_rows_after
 from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
                                     save_at_exit)
@@ -144,14 +147,21 @@ def _refresh_normalizers(student: BehaviorFoundationModel, batch: TensorDictBase
 def distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig, run_dir: str | Path,
             resume: bool = True, progress: bool = True) -> dict:
     """Train `student` to imitate `expert` on `env` (a tracking env with priors="jc+text"); the run
-    directory is held for the whole run (a second trainer on it is refused)."""
-    with run_dir_lock(run_dir):
+    directory is held for the whole run (a second trainer on it is refused). Under torchrun each
+    rank rolls out its own envs, the minibatch is shared out over the ranks, the gradients are
+    averaged and the normalisers read every rank's batch (training/distributed.py); rank 0 logs
+    and saves, frame counts are global."""
+    with run_dir_lock(run_dir) if is_leader() else nullcontext():
         return _distill(env, expert, student, config, Path(run_dir), resume, progress)
 
 
 def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfig, run_dir: Path, resume: bool,
              progress: bool) -> dict:
     state_path, student_path = run_dir / "distill_state.pt", run_dir / "student.pt"
+    rank, ranks = world()
+    if config.minibatch % ranks:
+        raise ValueError(f"minibatch ({config.minibatch}) must be a multiple of the ranks ({ranks})")
+    leader, seed = rank == 0, config.seed + rank * RANK_SEED_STRIDE
     optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
     frames = 0
     if resume and state_path.exists():
@@ -165,21 +175,29 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
         if "env" in record:  # the tracking curriculum; states from before it load without
             load_env_state_dict(env, record["env"], state_path)
         frames = record["frames"]
-        env.set_seed(config.seed + frames)  # a resumed run draws new starts, not the first ones again
-        drop_rows_after(run_dir / "distill", frames)
-    generator = torch.Generator().manual_seed(config.seed + frames)
+        env.set_seed(seed + frames)  # a resumed run draws new starts, not the first ones again
+        if leader:
+            drop_rows_after(run_dir / "distill", frames)
+    elif ranks > 1:
+        env.set_seed(seed)  # the ranks' envs were made alike: each draws its own episodes
+    broadcast_module(student)
+    generator = torch.Generator().manual_seed(seed + frames)
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator)
     loss_fn = DistillationLoss(student)
     expert.eval()
     student.eval()
-    logger = CSVLogger(exp_name="distill", log_dir=str(run_dir))
-    (run_dir / "distill_config.json").write_text(json.dumps(asdict(config), indent=1))
+    logger = CSVLogger(exp_name="distill", log_dir=str(run_dir)) if leader else None
+    if leader:
+        (run_dir / "distill_config.json").write_text(json.dumps(asdict(config), indent=1))
     stats: dict = {}
     start = last_save = time.perf_counter()
-    bar = progress_bar(config.total_frames, frames, progress)
+    bar = progress_bar(config.total_frames, frames, progress and leader)
+    local_minibatch = config.minibatch // ranks
 
     def save() -> None:
+        if not leader:
+            return
         save_bfm(student, student_path, metrics={"frames": frames, **stats})
         atomic_save({"optimizer": optimizer.state_dict(), "env": env_state_dict(env), "frames": frames,
                      "config": asdict(config)}, state_path)
@@ -209,19 +227,20 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 batch = torch.cat(records)
                 beta = kl_coefficient(frames, config.kl_ramp_frames)
                 for _ in range(config.epochs):
-                    for idx in torch.randperm(len(batch), generator=generator).split(config.minibatch):
+                    for idx in torch.randperm(len(batch), generator=generator).split(local_minibatch):
                         mb = batch[idx]
                         losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get(keys.FUTURE), mb.get(keys.LABEL), beta,
                                          config.kl_free_nats)
                         optimizer.zero_grad()
                         losses["loss"].backward()
+                        average_gradients(student.parameters())
                         torch.nn.utils.clip_grad_norm_(student.parameters(), config.grad_clip)
                         optimizer.step()
-                _refresh_normalizers(student, batch)
-                frames += len(batch)
+                _refresh_normalizers(student, gather_batch(batch))
+                frames += len(batch) * ranks
                 stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share,
                          "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std}
-                for name, value in stats.items():
+                for name, value in stats.items() if leader else ():
                     logger.log_scalar(name, value, step=frames)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)
                 bar.update(len(batch))

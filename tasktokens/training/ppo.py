@@ -21,7 +21,8 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
@@ -36,6 +37,8 @@ from tqdm import tqdm
 
 from tasktokens import keys
 from tasktokens.training import module_device, require_at_least
+from tasktokens.training.distributed import (RANK_SEED_STRIDE, average_gradients, broadcast_module, gather_batch,
+                                             is_leader, world)
 from tasktokens.training.loggers import drop_rows_after
 from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
                                     save_at_exit)
@@ -136,6 +139,7 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
             total = sum(v for k, v in losses.items() if k.startswith("loss_"))
             optimizer.zero_grad()
             total.backward()
+            average_gradients(params)  # over torchrun's ranks; nothing in one process
             torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
             optimizer.step()
     return losses
@@ -237,8 +241,13 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     The update runs where the actor's parameters are (build the loss after moving the networks);
     the collector hands the env's CPU tensors to that device and stores the batch there.
     The run directory is held for the whole run: a second trainer on it is refused.
+
+    Under torchrun (training/distributed.py) each rank collects `config.frames_per_batch` frames a
+    batch from its own envs, and the minibatch is shared out (`config.minibatch / ranks` each): the
+    run is the one-process run with the ranks' envs together, its frame counts global; rank 0
+    evaluates, logs and writes the checkpoint, and every rank resumes from it.
     """
-    with run_dir_lock(run_dir):
+    with run_dir_lock(run_dir) if is_leader() else nullcontext():
         return _train_ppo(env, actor, critic, config, Path(run_dir), resume, progress, loss, evaluate, loggers,
                           metadata, env_factory, collector_workers)
 
@@ -253,6 +262,10 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     groups = [{"params": [p for p in m.parameters() if p.requires_grad], "lr": lr}
               for m, lr in ((actor, config.lr), (critic, config.critic_lr or config.lr))]
     optimizer = torch.optim.Adam(groups)
+    rank, ranks = world()
+    if config.minibatch % ranks:
+        raise ValueError(f"minibatch ({config.minibatch}) must be a multiple of the ranks ({ranks})")
+    leader, seed = rank == 0, config.seed + rank * RANK_SEED_STRIDE
     num_envs = env.batch_size.numel()
     if config.frames_per_batch % num_envs:
         raise ValueError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of the env count "
@@ -260,18 +273,24 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     frames, saved_stats = 0, {}
     if resume and checkpoint.exists():
         frames, saved_stats = _resume(checkpoint, env, actor, critic, optimizer)
-        env.set_seed(config.seed + frames)  # a resumed run draws new goals and starts, not the first ones again
-        drop_rows_after(run_dir / "ppo", frames)
-    torch.manual_seed(config.seed + frames)
+        env.set_seed(seed + frames)  # a resumed run draws new goals and starts, not the first ones again
+        if leader:
+            drop_rows_after(run_dir / "ppo", frames)
+    elif ranks > 1:
+        env.set_seed(seed)  # the ranks' envs were made alike: each draws its own episodes
+    broadcast_module(actor), broadcast_module(critic)
+    torch.manual_seed(seed + frames)
     gae = make_gae(critic, config.gamma, config.lmbda)
-    buffer = minibatch_buffer(config, module_device(actor))
-    loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers)
-    (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
-    total = whole_batches(config.total_frames, config.frames_per_batch)
+    buffer = minibatch_buffer(replace(config, minibatch=config.minibatch // ranks), module_device(actor))
+    loggers = (CSVLogger(exp_name="ppo", log_dir=str(run_dir)), *loggers) if leader else ()
+    if leader:
+        (run_dir / "config.json").write_text(json.dumps(asdict(config), indent=1))
+    total = whole_batches(config.total_frames, config.frames_per_batch * ranks)
     remaining = max(total - frames, 0)
     stats: dict = {}
     if remaining == 0:
         return {**saved_stats, "frames": frames, "seconds": 0.0, "already_complete": True}
+    progress = progress and leader
     if total != config.total_frames and progress:
         tqdm.write(f"{config.total_frames:,} frames rounded up to {total:,}: whole batches of {config.frames_per_batch:,}",
                    file=sys.stderr)
@@ -293,19 +312,23 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     # normalisers fixed while collecting and updating (see the module doc); worker processes get
     # their copy of the policy in the mode it has when the collector is made
     actor.eval(), critic.eval()
-    collector = make_collector(env, actor, config.frames_per_batch, remaining, env_factory, collector_workers)
+    collector = make_collector(env, actor, config.frames_per_batch, remaining // ranks, env_factory, collector_workers)
     if collector_workers > 1:
         collector.set_seed(config.seed + frames)
     hashes = bfm_hashes(actor)
     start = last_save = time.perf_counter()
 
     def save() -> None:
+        if not leader:
+            return
         atomic_save({"format": CHECKPOINT_FORMAT, "actor": slim_state_dict(actor), "bfm_hashes": hashes,
                      "critic": critic.state_dict(), "env": env_state_dict(env) if collector_workers == 1 else None,
                      "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
                      "stats": stats, "metadata": metadata or {}}, checkpoint)
 
     evaluation = {}
+    if not leader:
+        evaluate = None  # rank 0 evaluates for the run
     if evaluate is not None and frames == 0:
         if progress:
             tqdm.write("evaluating the untrained policy first (the curve's frame-0 point) ...", file=sys.stderr)
@@ -317,9 +340,9 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
         with save_at_exit(save):
             for data in collector:
                 losses = ppo_update(data, gae, loss, optimizer, buffer, config)
-                _refresh_normalizers((actor, critic), data, getattr(loss, "value_norm", None))
+                _refresh_normalizers((actor, critic), gather_batch(data), getattr(loss, "value_norm", None))
                 collector.update_policy_weights_()
-                before, frames = frames, frames + data.numel()
+                before, frames = frames, frames + data.numel() * ranks
                 stats = {**_episode_stats(data), "loss_critic": losses["loss_critic"].item(),
                          "kl": losses["kl_approx"].item()}
                 log(stats)

@@ -26,6 +26,7 @@ from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc
 from tasktokens.modules.bfm import load_bfm
 from tasktokens.modules.task_encoder import PAPER_HIDDEN
 from tasktokens.objectives import make_ppo_loss
+from tasktokens.training.distributed import is_leader
 from tasktokens.training.plots import plot_runs
 from tasktokens.training.ppo import PPOConfig, read_training_checkpoint, train_ppo
 from tasktokens.training.task_eval import EVAL_ENVS, evaluate_task
@@ -127,7 +128,7 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
     loss = make_ppo_loss(actor, critic, **config.ppo.loss_settings())
     loggers = ()
-    if wandb:
+    if wandb and is_leader():
         from tasktokens.training.loggers import make_wandb_logger
 
         loggers = (make_wandb_logger(run_dir, f"{task}_{method}_s{seed}"),)
@@ -140,7 +141,7 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     finally:  # a stopped run (SIGTERM, Ctrl-C) gets its curves too; one that never logged has none
         for logger in loggers:
             logger.experiment.finish()
-        if (run_dir / "ppo" / "scalars").is_dir():
+        if is_leader() and (run_dir / "ppo" / "scalars").is_dir():
             plot_runs({method: run_dir}, run_dir / "curves.png", title=f"{task}: {method}")
     return result
 
