@@ -132,11 +132,22 @@ class BehaviorFoundationModel(nn.Module):
         target_in = torch.cat((targets, target_slots.to(targets.dtype)), dim=-1)
         groups = [
             (state, torch.ones(n, 1, dtype=torch.bool, device=observation.device)),
-            (self.target_tokens(target_in), target_mask),
-            (self.text_tokens(text).unsqueeze(1), text_mask),
+            self._encode(self.target_tokens, target_in, target_mask),
+            self._encode(self.text_tokens, text.unsqueeze(1), text_mask),
             *extra,
         ]
         return self.sequence(groups)
+
+    def _encode(self, encoder: TokenEncoder, x: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One token group (N, k, d) and its visibility. Outside training only the tokens that some
+        row sees are encoded (the sequence leaves the others out anyway; with Direction's J.C. that
+        skips 9 of 11 targets and the text, about a quarter of the forward); in training every token
+        is, so that the normalisers learn from every row as they did in pretraining."""
+        if not self.training:
+            seen = visible.any(0)
+            if not seen.all():
+                x, visible = x[:, seen], visible[:, seen]
+        return encoder(x), visible
 
     def prior(self, tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of the latent, read at the state token (index 0)."""

@@ -145,15 +145,16 @@ def ppo_update(data: TensorDictBase, gae, loss, optimizer: torch.optim.Optimizer
     return losses
 
 
-CHECKPOINT_FORMAT = 1  # the train_ppo checkpoint layout this code writes and reads
+CHECKPOINT_FORMAT = 2  # the train_ppo checkpoint layout this code writes and reads
 
 
 def read_training_checkpoint(path: str | Path) -> dict:
     """A train_ppo checkpoint, in this code's format (CHECKPOINT_FORMAT); the one place that knows
     the older ones. Format 0 (no "format" entry: the committed reference runs and experts, written
     before 2026-12-20) lacked "env" where it had no env state and, in a task checkpoint, the
-    bfm_log_std setting where PPO sampled with the BFM's own sigma; both are filled in. A newer
-    format is refused."""
+    bfm_log_std setting where PPO sampled with the BFM's own sigma; both are filled in. Formats 0
+    and 1 (before 2026-12-21) lacked "seconds", the run's training wall time over all its
+    sessions: None, unknown. A newer format is refused."""
     record = load_checkpoint(path)
     version = record.get("format", 0)
     if version > CHECKPOINT_FORMAT:
@@ -164,13 +165,15 @@ def read_training_checkpoint(path: str | Path) -> dict:
         task_config = (record.get("metadata") or {}).get("tasktokens_config")
         if task_config is not None:
             task_config.setdefault("bfm_log_std", None)
+    if version < 2:
+        record = {**record, "format": CHECKPOINT_FORMAT, "seconds": None}
     return record
 
 
-def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> int:
+def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> tuple[int, dict, float | None]:
     """Load a checkpoint into the env's state (a task's curriculum, a transform's statistics), the
-    networks and Adam's moments; returns its frame count and last statistics. The learning rates stay the config's
-    (Adam's saved state would restore the old ones)."""
+    networks and Adam's moments; returns its frame count, last statistics and training seconds so
+    far (None: unknown). The learning rates stay the config's (Adam's saved state would restore the old ones)."""
     record = read_training_checkpoint(checkpoint)
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
@@ -188,7 +191,7 @@ def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimiz
                          f"or use another run directory") from None
     for group, lr in zip(optimizer.param_groups, lrs):
         group["lr"] = lr
-    return record["frames"], record.get("stats", {})
+    return record["frames"], record.get("stats", {}), record["seconds"]
 
 
 def whole_batches(frames: int, frames_per_batch: int) -> int:
@@ -229,7 +232,9 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
               evaluate: Callable[[], dict[str, float]] | None = None, loggers: Sequence[Logger] = (),
               metadata: dict | None = None, env_factory: Callable[[], EnvBase] | None = None,
               collector_workers: int = 1) -> dict:
-    """Train actor and critic on env; returns the last logged statistics (plus frames, seconds).
+    """Train actor and critic on env; returns the last logged statistics, frames, seconds (this
+    call's) and run_seconds (the run's training wall time over all its sessions; None when a
+    checkpoint from before it was recorded was resumed).
 
     With `collector_workers` > 1 the rollouts come from that many processes, each stepping an
     `env_factory()` batch (make_collector); `env` then serves for specs only, and the checkpoint
@@ -270,9 +275,9 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     if config.frames_per_batch % num_envs:
         raise ValueError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of the env count "
                          f"({num_envs}): torchrl's Collector would round the batch up past the storage")
-    frames, saved_stats = 0, {}
+    frames, saved_stats, seconds_before = 0, {}, 0.0
     if resume and checkpoint.exists():
-        frames, saved_stats = _resume(checkpoint, env, actor, critic, optimizer)
+        frames, saved_stats, seconds_before = _resume(checkpoint, env, actor, critic, optimizer)
         env.set_seed(seed + frames)  # a resumed run draws new goals and starts, not the first ones again
         if leader:
             drop_rows_after(run_dir / "ppo", frames)
@@ -289,7 +294,8 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     remaining = max(total - frames, 0)
     stats: dict = {}
     if remaining == 0:
-        return {**saved_stats, "frames": frames, "seconds": 0.0, "already_complete": True}
+        return {**saved_stats, "frames": frames, "seconds": 0.0, "run_seconds": seconds_before,
+                "already_complete": True}
     progress = progress and leader
     if total != config.total_frames and progress:
         tqdm.write(f"{config.total_frames:,} frames rounded up to {total:,}: whole batches of {config.frames_per_batch:,}",
@@ -318,13 +324,16 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     hashes = bfm_hashes(actor)
     start = last_save = time.perf_counter()
 
+    def run_seconds() -> float | None:
+        return None if seconds_before is None else seconds_before + time.perf_counter() - start
+
     def save() -> None:
         if not leader:
             return
         atomic_save({"format": CHECKPOINT_FORMAT, "actor": slim_state_dict(actor), "bfm_hashes": hashes,
                      "critic": critic.state_dict(), "env": env_state_dict(env) if collector_workers == 1 else None,
                      "optimizer": optimizer.state_dict(), "frames": frames, "config": asdict(config),
-                     "stats": stats, "metadata": metadata or {}}, checkpoint)
+                     "stats": stats, "metadata": metadata or {}, "seconds": run_seconds()}, checkpoint)
 
     evaluation = {}
     if not leader:
@@ -360,4 +369,4 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
     finally:
         collector.shutdown()
         bar.close()
-    return {**stats, "frames": frames, "seconds": time.perf_counter() - start}
+    return {**stats, "frames": frames, "seconds": time.perf_counter() - start, "run_seconds": run_seconds()}

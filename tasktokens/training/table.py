@@ -74,7 +74,9 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
              eval_envs: int = EVAL_WINDOWS, progress: bool = True) -> dict:
     """Train (or resume) and evaluate one cell; returns its eval.json record. Skipped when its
     eval.json is of this budget, BFM and evaluation size; a failure is written to cell.json and
-    returned; a cell another process holds is left to it (status "busy")."""
+    returned; a cell another process holds is left to it (status "busy"). Its wall time is the
+    training's over all sessions (from the checkpoint; None when an older checkpoint left it
+    unknown) plus this evaluation's."""
     from tasktokens.checkpoints import RunDirInUse
     from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.ppo import whole_batches
@@ -84,7 +86,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     run_dir = cell.run_dir(root)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = _read_json(run_dir / "cell.json")
-    start = time.perf_counter()
+    trained = {"run_seconds": 0.0}
     try:
         wanted = {"budget": 0 if cell.method == "jc_only" else frames, "bfm": _bfm_hash(cell.method, bfm_path),
                   "eval_envs": eval_envs}
@@ -98,6 +100,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
             if trained["frames"] > whole_batches(frames, config.ppo.frames_per_batch):
                 raise ValueError(f"{run_dir} holds a run of {trained['frames']:,} frames, more than the budget "
                                  f"{frames:,}: use another --root for a smaller budget")
+        start = time.perf_counter()
         checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
         actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
         result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed),
@@ -108,9 +111,10 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
         (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
         return record
-    record.update(status="done", wall_seconds=record.get("wall_seconds", 0.0) + time.perf_counter() - start)
+    wall = None if trained["run_seconds"] is None else trained["run_seconds"] + time.perf_counter() - start
+    record.update(status="done", wall_seconds=wall)
     (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
-    out = {**{k: float(v) for k, v in result.items()}, **wanted, "wall_seconds": record["wall_seconds"],
+    out = {**{k: float(v) for k, v in result.items()}, **wanted, "wall_seconds": wall,
            "task": cell.task, "method": cell.method, "seed": cell.seed}
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1))
     return out
@@ -145,7 +149,8 @@ def aggregate(root: Path, cells_: list[Cell], frames: int | None = None) -> dict
                 "success_1s": float(np.mean(averaged)) if averaged else None,
                 "std_1s": float(np.std(averaged)) if averaged else None,
                 "windows": int(sum(e["windows"] for e in done)), "frames": max((e["budget"] for e in done), default=0),
-                "wall_minutes": float(np.mean([e["wall_seconds"] for e in done]) / 60) if done else None,
+                "wall_minutes": float(np.mean([e["wall_seconds"] for e in done]) / 60)
+                if done and all(e.get("wall_seconds") is not None for e in done) else None,
                 "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
                 "naturalness": float(np.mean([e["naturalness"] for e in done])) if done and all(
                     "naturalness" in e for e in done) else None,
@@ -192,7 +197,7 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
 
 
 def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
-    """TABLE.md: one section per task, one row per method; and <task>_convergence.png beside it."""
+    """TABLE.md: one section per task, one row per method; and <table>_<task>_convergence.png beside it."""
     lines = ["# The paper's table on our stack", "",
              f"Every figure: `{command}` (BFM: {bfm}). Success (%) over the cells' seeds (mean +- population "
              f"std), {EVAL_WINDOWS}+ evaluation windows per seed; the paper's figure (5 seeds, ~120M frames) beside "
@@ -210,8 +215,9 @@ def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
             lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
         curves = {LABELS[m]: row["dirs"] for m, row in rows.items() if row["dirs"] and m != "jc_only"}
         if curves:
-            plot_runs(curves, out.parent / f"{task}_convergence.png", title=f"{task}: eval success, seeds as a band")
-            lines += ["", f"![{task}]({task}_convergence.png)"]
+            plot = f"{out.stem}_{task}_convergence.png"  # named after the table: a pilot's does not overwrite
+            plot_runs(curves, out.parent / plot, title=f"{task}: eval success, seeds as a band")
+            lines += ["", f"![{task}]({plot})"]
         lines.append("")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines))

@@ -3,6 +3,7 @@ import torch
 
 from tasktokens.envs.priors import ENTRIES, NUM_TARGETS, TARGET_FEATURES, TEXT_FEATURES
 from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, content_hash, load_bfm, save_bfm
+from tasktokens.modules.normalizer import RunningNorm
 
 TINY = BFMConfig(width=32, layers=2, heads=2, ffn=64, token_hidden=(32,), prior_hidden=(32,),
                  posterior_hidden=(64,), decoder_hidden=(64,))
@@ -60,6 +61,31 @@ def test_tokens_hidden_in_every_row_are_left_out_without_changing_the_output():
     seeing["target_mask"][0], seeing["text_mask"][0] = True, True  # row 0 sees every token
     assert model.tokens(**seeing)[0].shape[1] == 1 + NUM_TARGETS + 1
     torch.testing.assert_close(model(**seeing)[1:], model(**x)[1:])
+
+
+def test_outside_training_only_the_tokens_some_row_sees_are_encoded_with_the_same_action_and_gradient():
+    model = _model()
+    x = _inputs()
+    widths = []
+    for encoder in (model.target_tokens, model.text_tokens):
+        encoder.register_forward_hook(lambda module, args, out: widths.append(args[0].shape[1]))
+
+    def action_and_token_gradient():
+        token = torch.ones(4, 1, TINY.width, requires_grad=True)
+        action = model(**x, extra_tokens=token)
+        action.pow(2).sum().backward()
+        return action.detach(), token.grad
+
+    skipping = action_and_token_gradient()
+    assert widths == [6, 0]  # the 6 visible targets; no text
+    for m in model.modules():
+        if isinstance(m, RunningNorm):
+            m.frozen = True  # training mode, statistics fixed: the same function, every token encoded
+    widths.clear()
+    model.train()
+    for every, skipped in zip(action_and_token_gradient(), skipping):
+        torch.testing.assert_close(every, skipped)
+    assert widths == [NUM_TARGETS, 1]
 
 
 @pytest.mark.parametrize("training", [False, True])

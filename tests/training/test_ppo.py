@@ -32,12 +32,16 @@ def test_tiny_training_run_checkpoints_and_resumes(tracking_env, tmp_path):
     config = PPOConfig(total_frames=256, frames_per_batch=64, minibatch=32, epochs=2)
     out = train_ppo(tracking_env, actor, critic, config, tmp_path, resume=False, progress=False)
     assert out["frames"] == 256 and (tmp_path / "checkpoint.pt").exists()
+    first = out["run_seconds"]
+    assert first == pytest.approx(out["seconds"], rel=0.01) and first > 0
     assert any(not torch.equal(a, b) for a, b in zip(before, actor.parameters()))  # it trained
     assert (tmp_path / "ppo" / "scalars").is_dir()  # CSV logs
     actor2, critic2 = make_tracking_expert(tracking_env, (16,)), make_tracking_critic(tracking_env, (16,))
     longer = PPOConfig(total_frames=384, frames_per_batch=64, minibatch=32, epochs=2)
     out = train_ppo(tracking_env, actor2, critic2, longer, tmp_path, resume=True, progress=False)
     assert out["frames"] == 384  # continued from 256, not from 0
+    assert out["run_seconds"] == pytest.approx(first + out["seconds"], rel=0.1)  # both sessions count
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["seconds"] == pytest.approx(out["run_seconds"], rel=0.2)
     assert tracking_env.base_env.rng.initial_seed() == 256  # re-seeded: not the first episodes again
 
 
@@ -226,10 +230,13 @@ def test_checkpoints_say_their_format_and_a_newer_one_is_refused(tracking_env, t
               tmp_path, progress=False)
     record = load_checkpoint(tmp_path / "checkpoint.pt")
     assert record["format"] == CHECKPOINT_FORMAT and record["env"] is not None
-    old = {k: v for k, v in record.items() if k not in ("format", "env")}  # format 0, as committed before
+    assert record["seconds"] > 0
+    old = {k: v for k, v in record.items() if k not in ("format", "env", "seconds")}  # format 0, as committed before
     torch.save(old, tmp_path / "old.pt")
     upgraded = read_training_checkpoint(tmp_path / "old.pt")
-    assert upgraded["format"] == CHECKPOINT_FORMAT and upgraded["env"] is None
+    assert upgraded["format"] == CHECKPOINT_FORMAT and upgraded["env"] is None and upgraded["seconds"] is None
+    torch.save({**old, "format": 1, "env": record["env"]}, tmp_path / "one.pt")  # format 1: no training time
+    assert read_training_checkpoint(tmp_path / "one.pt")["seconds"] is None
     torch.save({**record, "format": CHECKPOINT_FORMAT + 1}, tmp_path / "new.pt")
     with pytest.raises(ValueError, match=f"new.pt is a checkpoint of format {CHECKPOINT_FORMAT + 1}.*upgrade tasktokens"):
         read_training_checkpoint(tmp_path / "new.pt")

@@ -70,7 +70,7 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     tb.write_table({"strike": table}, out, "tasktokens table --tasks strike", "tiny")
     text = out.read_text()
     assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 0.600 | 512 | 400 | 10 |" in text
-    assert "| 400 | 2.00 |" in text and (tmp_path / "strike_convergence.png").exists()
+    assert "| 400 | 2.00 |" in text and (tmp_path / "TABLE_strike_convergence.png").exists()
 
 
 def test_cells_give_task_tokens_and_ppo_more_seeds():
