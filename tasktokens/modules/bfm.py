@@ -35,7 +35,7 @@ from tasktokens.envs.priors import (
     TEXT_MASK,
 )
 from tasktokens.modules.normalizer import RunningNorm
-from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp
+from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp, seen_tokens
 
 FORMAT_VERSION = 1
 # forward's argument names -> the TensorDict keys the env writes them under
@@ -144,9 +144,7 @@ class BehaviorFoundationModel(nn.Module):
         skips 9 of 11 targets and the text, about a quarter of the forward); in training every token
         is, so that the normalisers learn from every row as they did in pretraining."""
         if not self.training:
-            seen = visible.any(0)
-            if not seen.all():
-                x, visible = x[:, seen], visible[:, seen]
+            x, visible = seen_tokens(x, visible)
         return encoder(x), visible
 
     def prior(self, tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -38,6 +38,14 @@ class TokenEncoder(nn.Module):
         return self.net(self.norm(x))
 
 
+def seen_tokens(tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Tokens (N, k, ...) and visibility (N, k) without the tokens that no row sees."""
+    seen = visible.any(0)
+    if seen.all():
+        return tokens, visible
+    return tokens[:, seen], visible[:, seen]
+
+
 class TokenSequence(nn.Module):
     """Concatenates token groups [(tokens (N, k, d), visible (N, k)), ...] into (N, T, d), (N, T).
 
@@ -53,7 +61,4 @@ class TokenSequence(nn.Module):
         visible = torch.cat([m.reshape(m.shape[0], -1).bool() for _, m in groups], dim=1)
         if tokens.shape[:2] != visible.shape:
             raise ValueError(f"token groups {tokens.shape[:2]} and their masks {visible.shape} disagree")
-        seen = visible.any(0)
-        if not seen.all():
-            tokens, visible = tokens[:, seen], visible[:, seen]
-        return tokens, visible
+        return seen_tokens(tokens, visible)

@@ -161,13 +161,13 @@ def read_training_checkpoint(path: str | Path) -> dict:
         raise ValueError(f"{path} is a checkpoint of format {version}; this tasktokens reads format "
                          f"{CHECKPOINT_FORMAT} and older: upgrade tasktokens")
     if version == 0:
-        record = {**record, "format": CHECKPOINT_FORMAT, "env": record.get("env")}
+        record = {**record, "env": record.get("env")}
         task_config = (record.get("metadata") or {}).get("tasktokens_config")
         if task_config is not None:
             task_config.setdefault("bfm_log_std", None)
     if version < 2:
-        record = {**record, "format": CHECKPOINT_FORMAT, "seconds": None}
-    return record
+        record = {**record, "seconds": None}
+    return {**record, "format": CHECKPOINT_FORMAT}
 
 
 def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> tuple[int, dict, float | None]:

@@ -86,7 +86,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     run_dir = cell.run_dir(root)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = _read_json(run_dir / "cell.json")
-    trained = {"run_seconds": 0.0}
+    training_seconds: float | None = 0.0  # J.C.-only trains nothing
     try:
         wanted = {"budget": 0 if cell.method == "jc_only" else frames, "bfm": _bfm_hash(cell.method, bfm_path),
                   "eval_envs": eval_envs}
@@ -100,6 +100,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
             if trained["frames"] > whole_batches(frames, config.ppo.frames_per_batch):
                 raise ValueError(f"{run_dir} holds a run of {trained['frames']:,} frames, more than the budget "
                                  f"{frames:,}: use another --root for a smaller budget")
+            training_seconds = trained["run_seconds"]
         start = time.perf_counter()
         checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
         actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
@@ -111,7 +112,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
         (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
         return record
-    wall = None if trained["run_seconds"] is None else trained["run_seconds"] + time.perf_counter() - start
+    wall = None if training_seconds is None else training_seconds + time.perf_counter() - start
     record.update(status="done", wall_seconds=wall)
     (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
     out = {**{k: float(v) for k, v in result.items()}, **wanted, "wall_seconds": wall,
