@@ -150,15 +150,30 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
+    resume = _resume(args, args.run_dir, "distill_state.pt")
+    if args.init and not (resume and (Path(args.run_dir) / "distill_state.pt").exists()):
+        _warm_start_student(student, args.init)
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
                            kl_free_nats=args.kl_free_nats)
-    result = distill(env, expert, student, config, args.run_dir,
-                     resume=_resume(args, args.run_dir, "distill_state.pt"))
+    result = distill(env, expert, student, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
+
+
+def _warm_start_student(student, path: str) -> None:
+    """Start a distillation from another run's student (weights and normalisers, not the optimiser
+    or the schedules): how a run goes on when stage 1 has learnt more clips, since a resumed run
+    keeps its clip set."""
+    from tasktokens.modules.bfm import load_bfm
+
+    warm = load_bfm(path, frozen=False)
+    if warm.config != student.config:
+        raise ValueError(f"--init {path} is a BFM of another size ({warm.config}) than this run's ({student.config})")
+    student.load_state_dict(warm.state_dict())
+    print(f"warm start from {path} ({warm.metrics.get('frames', 0):,} frames there)")
 
 
 def _trained_bfm(checkpoint: str, bfm_path: str | None):
@@ -598,6 +613,8 @@ def _add_pretrain_distill_parser(sub) -> None:
                    help="the expert's hidden layers, for a checkpoint that does not record them (default 512 256)")
     p.add_argument("--specialist", action="append", default=[], metavar="CLIP[,CLIP...]=CHECKPOINT",
                    help="label these clips and their mirrors with this stage-1 checkpoint instead (repeatable)")
+    p.add_argument("--init", default=None,
+                   help="warm start: a BFM (another run's student.pt) whose weights start a new run, e.g. on more clips")
     p.add_argument("--run-dir", default="runs/distill")
     p.add_argument("--frames", type=POSITIVE, default=5_000_000)
     p.add_argument("--envs", type=POSITIVE, default=64)

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import torch
 
-from tasktokens.assets.humanoid import humanoid_model
+from tasktokens.assets.humanoid import FOOT_BODIES, humanoid_model
 from tasktokens.envs.motion import lowest_foot_point
 from tasktokens.envs.motion_convert import CLIPS, FPS, convert_all
 from tasktokens.envs.motion_synth import GaitCycle, Recipe, StandPose, extract_cycle, synthesize
@@ -96,14 +97,14 @@ def _recipes() -> list[Recipe]:
     for future, spec in branch.items():
         labels = spec.pop("labels")
         out.append(Recipe(f"walk_then_{future}", ("walk_forward", "run"), 6.0, labels, **spec))
-    # From standing: one shared second, then one of several futures.
+    # From standing: one shared second, then one of several futures. The gait starts at its
+    # mid-stance (`mid_stance`), blended in over 0.3 s while its rate rises from 0.
     start = 1.0
-    rise = dict(stand=((start, 1.0), (start + 1.0, 0.0)), rate=((start, 0.5), (start + 1.0, 1.0)))
+    rise = dict(stand=((start, 1.0), (start + 0.3, 0.0)), rate=((start, 0.0), (start + 1.0, 1.0)), start_phase=None)
     starts = {
         "still": dict(stand=((0, 1.0),), rate=((0, 0.0),), labels=(STAND, "someone stands and waits")),
         "walk": dict(**rise, labels=("a person starts walking", WALK)),
-        "walk_slow": dict(stand=rise["stand"], rate=((start, 0.4), (start + 1.0, 0.7)),
-                          labels=("a person starts walking slowly",)),
+        "walk_slow": dict(rise, rate=((start, 0.0), (start + 1.0, 0.7)), labels=("a person starts walking slowly",)),
         "arc4": dict(**rise, curvature=((start + 1.0, 0.0), (start + 2.0, 0.25)),
                      labels=("a person starts walking and turns left",)),
         "jog": dict(**rise, blend=((start + 1.0, 0.0), (start + 2.5, 0.5)), labels=("a person starts jogging",)),
@@ -173,11 +174,29 @@ def gait_cycles(model: mujoco.MjModel, real: dict[str, np.ndarray]) -> dict[str,
     return cycles
 
 
-def cycle_lowest(model: mujoco.MjModel, cycle: GaitCycle) -> np.ndarray:
-    """The lowest foot point of each of the cycle's poses (root at the origin, heading +x)."""
+def cycle_poses(cycle: GaitCycle) -> np.ndarray:
+    """qpos of each of the cycle's poses, root at the origin, heading +x."""
     n = len(cycle.height)
-    qpos = np.concatenate([np.zeros((n, 2)), cycle.height[:, None], cycle.local_quat, cycle.hinges], axis=1)
-    return kinematics(model, qpos)[1]
+    return np.concatenate([np.zeros((n, 2)), cycle.height[:, None], cycle.local_quat, cycle.hinges], axis=1)
+
+
+def cycle_lowest(model: mujoco.MjModel, cycle: GaitCycle) -> np.ndarray:
+    """The lowest foot point of each of the cycle's poses."""
+    return kinematics(model, cycle_poses(cycle))[1]
+
+
+def mid_stance(model: mujoco.MjModel, cycle: GaitCycle) -> float:
+    """The cycle's phase whose feet are nearest under the pelvis (the swing foot passing the
+    standing one): where a start from the stand joins the gait. Blended from the stand into any
+    other phase, the stance foot slides (up to 0.5 m/s while the blend moves it relative to the
+    pelvis), and no expert tracked those starts."""
+    qpos = cycle_poses(cycle)
+    sim = BatchedSim(model, len(qpos), persistent=False)
+    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
+    feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f) - 1 for f in FOOT_BODIES]
+    pos = sim.bodies().pos.numpy()
+    ahead = pos[:, feet, 0] - pos[:, :1, 0]  # (n, 2): each foot's distance ahead of the pelvis
+    return float(np.argmin((ahead ** 2).sum(1)) / len(qpos))
 
 
 def stand_pose(model: mujoco.MjModel, walk: GaitCycle) -> StandPose:
@@ -208,6 +227,8 @@ def build(real: dict[str, np.ndarray], recipes: tuple[Recipe, ...] = RECIPES) ->
     stand = stand_pose(model, cycles["walk"])
     out = {}
     for recipe in recipes:
+        if recipe.start_phase is None:
+            recipe = replace(recipe, start_phase=mid_stance(model, cycles[recipe.gaits[0]]))
         qpos, lowest = synthesize(recipe, cycles, stand, FPS)
         out[recipe.name] = grounded(model, qpos, lowest)
     return out

@@ -154,12 +154,13 @@ class Recipe:
     blend: Knots = ((0.0, 0.0),)
     stand: Knots = ((0.0, 0.0),)
     curvature: Knots = ((0.0, 0.0),)
-    start_phase: float = 0.0
+    start_phase: float | None = 0.0  # None: the first gait's mid-stance, which the builder finds
 
     def to_json(self) -> dict:
         return {"gaits": list(self.gaits), "duration": self.duration, "rate": [list(k) for k in self.rate],
                 "blend": [list(k) for k in self.blend], "stand": [list(k) for k in self.stand],
-                "curvature": [list(k) for k in self.curvature], "start_phase": self.start_phase}
+                "curvature": [list(k) for k in self.curvature],
+                "start_phase": "mid-stance" if self.start_phase is None else self.start_phase}
 
 
 @dataclass
@@ -179,6 +180,8 @@ def synthesize(recipe: Recipe, cycles: dict[str, GaitCycle], stand: StandPose,
     frame's root height so that its own lowest foot point matches it (stance on the floor, flight
     kept), which needs forward kinematics.
     """
+    if recipe.start_phase is None:
+        raise ValueError(f"{recipe.name}: start_phase None (mid-stance) needs the body model: build it with motion_build")
     if not recipe.duration > 0:
         raise ValueError(f"{recipe.name}: duration must be > 0 s, got {recipe.duration}")
     missing = [g for g in recipe.gaits if g not in cycles]

@@ -68,6 +68,36 @@ def test_a_blend_is_continuous_in_pose_and_velocity_at_its_seams(real, name):
         assert change[seam].max() <= 1.25 * change[~seam].max()
 
 
+def planted_foot_slide(qpos: np.ndarray, fps: float = 30.0, contact: float = 0.015) -> np.ndarray:
+    """Per frame, the planar speed of the least-sliding foot on the floor (0 with both feet up):
+    in a physical gait one foot stands still at every step."""
+    import mujoco
+
+    from tasktokens.assets.humanoid import FOOT_BODIES, humanoid_model
+    from tasktokens.envs.sim import BatchedSim
+
+    model = humanoid_model()
+    sim = BatchedSim(model, len(qpos), persistent=False)
+    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
+    heights = np.stack([sim.lowest_box_corner([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f)])
+                        for f in FOOT_BODIES], axis=1)
+    feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f) - 1 for f in FOOT_BODIES]
+    speed = np.linalg.norm(np.diff(sim.bodies().pos.numpy()[:, feet, :2], axis=0), axis=2) * fps
+    down = (heights[1:] < contact) & (heights[:-1] < contact)
+    return np.where(down.any(1), np.where(down, speed, np.inf).min(1), 0.0)
+
+
+def test_a_start_from_the_stand_slides_no_foot_more_than_the_gait_itself(real):
+    """The stand blends into the gait's mid-stance: over the start (1-2 s) the standing foot
+    slides no more than in the steady walk after it (blended into an arbitrary phase over 1 s it
+    slid at 0.52 m/s, and no expert tracked the start)."""
+    recipe = next(r for r in RECIPES if r.name == "stand_then_walk")
+    slide = planted_foot_slide(build(real, (recipe,))[recipe.name])
+    windows = slide[: len(slide) // 6 * 6].reshape(-1, 6).mean(1)  # 0.2 s windows
+    start, steady = windows[5:10], windows[12:]
+    assert start.max() <= steady.max()
+
+
 def test_distinct_futures_are_counted_with_their_mirrors(real):
     straight = build(real, (Recipe("a", ("walk",), 5.0, ("x",)),))["a"]
     arc = build(real, (Recipe("b", ("walk",), 5.0, ("x",), curvature=((1.0, 0.0), (1.5, 0.5))),))["b"]

@@ -193,6 +193,13 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
              "--minibatch", "32", "--threads", "1"]
     main(["pretrain-distill", "--run-dir", str(tmp_path / "student"), "--clips", "walk", "turn_left0", *flags])
     assert load_bfm(tmp_path / "student" / "student.pt").metrics["frames"] == 64
+    init = load_bfm(tmp_path / "student" / "student.pt")
+    main(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), "--clips", "walk", *flags, "--seed", "1",
+          "--init", str(tmp_path / "student" / "student.pt")])
+    main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1"])
+    gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
+                          zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
+    assert gap("warm") < 0.01 < gap("cold")  # four Adam steps from the init, not a new seed's weights
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", *flags],
               "unknown clips.*moonwalk")
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
