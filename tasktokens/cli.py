@@ -68,8 +68,6 @@ def _bench(args: argparse.Namespace) -> None:
 def _resume(args: argparse.Namespace, run_dir: str, checkpoint: str = "checkpoint.pt") -> bool:
     """Whether a run continues from its checkpoint in run_dir: by default when there is one;
     --resume insists on one, --restart ignores it."""
-    from pathlib import Path
-
     if args.resume and args.restart:
         raise ValueError("--resume and --restart contradict each other: pick one")
     if args.resume and not (Path(run_dir) / checkpoint).exists():
