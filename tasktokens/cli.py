@@ -75,6 +75,12 @@ def _resume(args: argparse.Namespace, run_dir: str, checkpoint: str = "checkpoin
     return not args.restart
 
 
+def _warm_start_wanted(args: argparse.Namespace, resume: bool, checkpoint: str) -> bool:
+    """Whether --init applies: to a new run only; a run that continues from its own state in
+    --run-dir ignores it."""
+    return bool(args.init) and not (resume and (Path(args.run_dir) / checkpoint).exists())
+
+
 def _add_resume_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --run-dir, and fail if it has no checkpoint (without a flag, "
@@ -110,7 +116,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
     actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
     resume = _resume(args, args.run_dir)
-    if args.init and not (resume and (Path(args.run_dir) / "checkpoint.pt").exists()):
+    if _warm_start_wanted(args, resume, "checkpoint.pt"):
         record = load_checkpoint(args.init)
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
         critic.load_state_dict(record["critic"])
@@ -149,7 +155,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     resume = _resume(args, args.run_dir, "distill_state.pt")
-    if args.init and not (resume and (Path(args.run_dir) / "distill_state.pt").exists()):
+    if _warm_start_wanted(args, resume, "distill_state.pt"):
         _warm_start_student(student, args.init)
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,

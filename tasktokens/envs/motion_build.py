@@ -145,11 +145,17 @@ def joint_names(model: mujoco.MjModel) -> list[str]:
     return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(1, model.njnt)]
 
 
+def posed(model: mujoco.MjModel, qpos: np.ndarray) -> BatchedSim:
+    """A simulation per frame, at rest in that frame's pose: its forward kinematics."""
+    sim = BatchedSim(model, len(qpos), persistent=False)
+    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
+    return sim
+
+
 def kinematics(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: the right foot's distance ahead of the pelvis in the root's heading frame, and
     the lowest foot point (m)."""
-    sim = BatchedSim(model, len(qpos), persistent=False)
-    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
+    sim = posed(model, qpos)
     pos = sim.bodies().pos
     foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "right_foot") - 1
     yaw = quat_yaw(torch.from_numpy(qpos[:, 3:7]))
@@ -190,13 +196,10 @@ def mid_stance(model: mujoco.MjModel, cycle: GaitCycle) -> float:
     standing one): where a start from the stand joins the gait. Blended from the stand into any
     other phase, the stance foot slides (up to 0.5 m/s while the blend moves it relative to the
     pelvis), and no expert tracked those starts."""
-    qpos = cycle_poses(cycle)
-    sim = BatchedSim(model, len(qpos), persistent=False)
-    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
     feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f) - 1 for f in FOOT_BODIES]
-    pos = sim.bodies().pos.numpy()
+    pos = posed(model, cycle_poses(cycle)).bodies().pos.numpy()
     ahead = pos[:, feet, 0] - pos[:, :1, 0]  # (n, 2): each foot's distance ahead of the pelvis
-    return float(np.argmin((ahead ** 2).sum(1)) / len(qpos))
+    return float(np.argmin((ahead ** 2).sum(1)) / len(pos))
 
 
 def stand_pose(model: mujoco.MjModel, walk: GaitCycle) -> StandPose:

@@ -74,11 +74,10 @@ def planted_foot_slide(qpos: np.ndarray, fps: float = 30.0, contact: float = 0.0
     import mujoco
 
     from tasktokens.assets.humanoid import FOOT_BODIES, humanoid_model
-    from tasktokens.envs.sim import BatchedSim
+    from tasktokens.envs.motion_build import posed
 
     model = humanoid_model()
-    sim = BatchedSim(model, len(qpos), persistent=False)
-    sim.set_state(np.arange(len(qpos)), qpos, np.zeros((len(qpos), model.nv)))
+    sim = posed(model, qpos)
     heights = np.stack([sim.lowest_box_corner([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f)])
                         for f in FOOT_BODIES], axis=1)
     feet = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f) - 1 for f in FOOT_BODIES]
