@@ -7,7 +7,8 @@ the envs that never fell of their mean speed along the target over steps 60-198;
 0 m/s: envs below 0.3 m/s mean planar speed over steps 60-89, never fallen); turn (asked a 90 deg
 change of direction at 1 m/s, half left and half right: envs whose heading is within 20 deg of it
 at step 90, never fallen); noise (Direction's training env, `jc_survival`'s setting: walkers up
-after 200 steps at the mean action and at sigma exp(-2.9)); prompt authority (RMS action
+after 200 steps at the mean action, at sigma exp(-2.9) and, without a target, at exp(-4): the sigma
+`tasktokens train` samples Task Tokens with on CPU); prompt authority (RMS action
 difference at the same walking states); the latent (KL(posterior || prior) at the end of
 distillation where the checkpoint records it, the same KL measured on v2 tracking states, and the
 RMS action change of z drawn at the prior's sigma); tracking on motion set v2 (full body and
@@ -31,6 +32,7 @@ from tasktokens.envs.motion import MotionLibrary
 from tasktokens.modules.bfm import content_hash, load_bfm
 from tasktokens.training import controllability as ctl
 from tasktokens.training import evaluate as ev
+from tasktokens.training.task_tokens import TaskTokensConfig
 
 SPEEDS = (0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 SPEED_TOLERANCE = 0.2
@@ -38,6 +40,7 @@ UP_SHARE = 0.9  # a speed counts as made when this share of the envs never fell
 STOP_SPEED, STOP_STEPS = 0.3, slice(60, 90)
 TURN, TURN_TOLERANCE, TURN_STEP = np.pi / 2, np.radians(20), 89
 PPO_SIGMA = float(np.exp(-2.9))
+TASK_TOKENS_CPU_LOG_STD = TaskTokensConfig().bfm_log_std  # the sigma `tasktokens train` samples Task Tokens with
 
 
 def speed_cell(rollout: ctl.Rollout, asked: float) -> tuple[str, bool]:
@@ -65,10 +68,14 @@ def rows_for(bfm, args, motion: MotionLibrary) -> list[tuple[str, str, str, bool
         share = float(((turn.heading_error[TURN_STEP] < TURN_TOLERANCE) & ~turn.fell).mean())
         rows.append((f"turn 90 deg at 1 m/s: within 20 deg after 3 s, no fall ({starts} starts)", ">= 90%",
                      f"{share:.0%}", share >= 0.9))
-    for log_std, need in ((None, 90), (-2.9, 85)):
+    for log_std, need in ((None, 90), (-2.9, 85), (TASK_TOKENS_CPU_LOG_STD, None)):  # the last: no target
         up, _ = ctl.survival(bfm, args.survival_envs, 200, log_std, seed=args.seed)
-        need = int(np.ceil(need / 96 * args.survival_envs))
         label = "mean action" if log_std is None else f"sigma exp({log_std:g})"
+        if need is None:
+            rows.append((f"walkers up after 200 steps, {label} (Task Tokens' CPU default)", "-",
+                         f"{up}/{args.survival_envs}", None))
+            continue
+        need = int(np.ceil(need / 96 * args.survival_envs))
         rows.append((f"walkers up after 200 steps, {label}", f">= {need}/{args.survival_envs}",
                      f"{up}/{args.survival_envs}", up >= need))
     env, td = ctl.walking_states(bfm, n, seed=args.seed)

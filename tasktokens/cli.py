@@ -104,9 +104,9 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
 
     from tasktokens.checkpoints import load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
-    from tasktokens.modules.expert import make_tracking_critic, make_tracking_expert
+    from tasktokens.modules.expert import hold_log_std, make_tracking_critic, make_tracking_expert
     from tasktokens.training.distributed import init_from_env
-    from tasktokens.training.ppo import PPOConfig, train_ppo
+    from tasktokens.training.ppo import PPOConfig, read_training_checkpoint, train_ppo
 
     _stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
@@ -114,18 +114,27 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
     hidden = tuple(args.hidden)
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
-    actor, critic = make_tracking_expert(env, hidden), make_tracking_critic(env, hidden)
+    actor = make_tracking_expert(env, hidden, fixed_log_std=args.fixed_log_std)
+    critic = make_tracking_critic(env, hidden)
     resume = _resume(args, args.run_dir)
+    own = Path(args.run_dir) / "checkpoint.pt"
+    if resume and own.exists():
+        recorded = (read_training_checkpoint(own).get("metadata") or {}).get("expert_fixed_log_std")
+        if recorded != args.fixed_log_std:
+            raise ValueError(f"{own} was trained with --fixed-log-std {recorded}; resume it with the same "
+                             f"(got {args.fixed_log_std}), or --restart")
     if _warm_start_wanted(args, resume, "checkpoint.pt"):
         record = load_checkpoint(args.init)
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
         critic.load_state_dict(record["critic"])
+        if args.fixed_log_std is not None:
+            hold_log_std(actor, args.fixed_log_std)  # not the learned one it loaded
         print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there)")
     config = PPOConfig.expert(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
                               minibatch=args.minibatch, lr=args.lr, seed=args.seed,
                               checkpoint_minutes=args.checkpoint_minutes)
-    result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume,
-                       metadata={"expert_hidden": list(hidden)})  # the checkpoint says its architecture
+    result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume,  # the checkpoint says its architecture
+                       metadata={"expert_hidden": list(hidden), "expert_fixed_log_std": args.fixed_log_std})
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -601,6 +610,9 @@ def _add_pretrain_expert_parser(sub) -> None:
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set; "
                    "tasktokens/data/motions_v2 is set v2)")
     p.add_argument("--init", default=None, help="warm start: a stage-1 checkpoint whose weights start a new run")
+    p.add_argument("--fixed-log-std", type=float, default=None, metavar="LOG_STD",
+                   help="hold the expert's exploration log-std here instead of learning it (-2.9: the noise a "
+                        "BFM's students are rolled out under, which a learned sigma narrows below)")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)

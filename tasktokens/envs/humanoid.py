@@ -54,9 +54,12 @@ MAX_STATE = 1e6  # |qpos| and |qvel| entries beyond it are an exploded state
 def _on_cpu(method):
     """Run an env method with CPU as torch's default device: the simulation and the tensors built
     from it live on the CPU whatever default device the caller set; `_output` hands them over to
-    the env's device."""
+    the env's device. The device context is entered only when another default is set: as a torch
+    function mode it intercepts every op, a fifth of a J.C. env's step."""
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
+        if torch.get_default_device().type == "cpu":
+            return method(self, *args, **kwargs)
         with torch.device("cpu"):
             return method(self, *args, **kwargs)
 

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torch import nn
 
@@ -88,17 +89,55 @@ class BFMConfig:
         return BFMConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-def _state_token_output(layer: nn.TransformerEncoderLayer, x: torch.Tensor, ignored: torch.Tensor) -> torch.Tensor:
-    """The last encoder layer for the state token's query only: the full layer's output at index 0
-    (every token still serves as key and value) without the query-side work of the other T-1
-    tokens, whose outputs nothing reads. About a quarter of the BFM's forward+backward at 3 layers."""
+def _attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v over the visible keys, (N, heads, T', d) queries on (N, heads, T, d)
+    keys and values. Written out rather than F.scaled_dot_product_attention, whose CPU kernel is
+    tuned for long sequences: on the BFM's 4-14 tokens this is about half its time forward and
+    backward, and a single query (the last layer's) goes faster still as a broadcast product."""
+    scale = q.shape[-1] ** -0.5
+    if q.shape[-2] == 1:
+        scores = (q * k).sum(-1).unsqueeze(-2) * scale
+    else:
+        scores = (q @ k.transpose(-1, -2)) * scale
+    weights = scores.masked_fill(~visible[:, None, None, :], float("-inf")).softmax(-1)
+    if q.shape[-2] == 1:
+        return (weights.transpose(-1, -2) * v).sum(-2, keepdim=True)
+    return weights @ v
+
+
+def _self_attention(attn: nn.MultiheadAttention, x: torch.Tensor, visible: torch.Tensor,
+                    queries: int | None) -> torch.Tensor:
+    """attn(x[:, :queries], x, x) with the keys where `visible` (N, T) is False ignored, as
+    nn.MultiheadAttention computes it, on batch-first (N, T, d) tensors throughout. Its own path
+    transposes to (T, N, d), runs the packed projection as a batched matmul and copies q, k, v out
+    of it, and its backward zero-fills each of them whole."""
+    if attn.dropout and attn.training:
+        raise NotImplementedError("the BFM's attention has no dropout (BFMConfig builds it with 0)")
+    n, t, d = x.shape
+    heads = attn.num_heads
+    w, b = attn.in_proj_weight, attn.in_proj_bias
+    if queries is None:
+        q, k, v = F.linear(x, w, b).chunk(3, dim=-1)
+    else:
+        q = F.linear(x[:, :queries], w[:d], b[:d])
+        k, v = F.linear(x, w[d:], b[d:]).chunk(2, dim=-1)
+
+    def split(y: torch.Tensor) -> torch.Tensor:  # (N, T', d) -> (N, heads, T', d / heads)
+        return y.view(n, y.shape[1], heads, d // heads).transpose(1, 2)
+
+    out = _attend(split(q), split(k), split(v), visible)
+    return attn.out_proj(out.transpose(1, 2).reshape(n, q.shape[1], d))
+
+
+def _encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, visible: torch.Tensor,
+                   queries: int | None = None) -> torch.Tensor:
+    """layer(x, src_key_padding_mask=~visible), for the first `queries` tokens only when given (every
+    token still serves as key and value): the last layer needs the state token's output alone."""
     if layer.norm_first:
         raise NotImplementedError("the BFM's layers are post-norm (nn.TransformerEncoderLayer's default)")
-    h = x[:, :1]
-    attended = layer.self_attn(h, x, x, key_padding_mask=ignored, need_weights=False)[0]
-    h = layer.norm1(h + layer.dropout1(attended))
-    h = layer.norm2(h + layer.dropout2(layer.linear2(layer.dropout(layer.activation(layer.linear1(h))))))
-    return h[:, 0]
+    h = x if queries is None else x[:, :queries]
+    h = layer.norm1(h + layer.dropout1(_self_attention(layer.self_attn, x, visible, queries)))
+    return layer.norm2(h + layer.dropout2(layer.linear2(layer.dropout(layer.activation(layer.linear1(h))))))
 
 
 class BehaviorFoundationModel(nn.Module):
@@ -149,12 +188,11 @@ class BehaviorFoundationModel(nn.Module):
 
     def prior(self, tokens: torch.Tensor, visible: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of the latent, read at the state token (index 0)."""
-        ignored = ~visible  # the attention's key padding mask: True = not attended to
         x = tokens
         *layers, last = self.transformer.layers
         for layer in layers:
-            x = layer(x, src_key_padding_mask=ignored)
-        feature = _state_token_output(last, x, ignored)
+            x = _encoder_layer(layer, x, visible)
+        feature = _encoder_layer(last, x, visible, queries=1)[:, 0]
         return self.prior_mu(feature), self.prior_logvar(feature)
 
     def decode(self, observation: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

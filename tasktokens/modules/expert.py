@@ -5,7 +5,10 @@ PD-tracks the next reference frame with velocity feed-forward (("task", "ref_act
 that action plus an MLP correction, and its exploration noise a learned state-independent log-std,
 starting at the BFM's fixed -2.9 (with -1.6, episodes grew from 7 to 12 steps in 1M frames; with
 -2.9, from 8 to 15 in 61k frames: the noise of a hinge triplet's action scale, ~pi, made every
-episode fall).
+episode fall), or held fixed (`fixed_log_std`). Learned, it narrows (-3.54 in the v2 walk expert
+after 2.9M frames) and the expert no longer survives the noise its students are rolled out under
+(under exp(-2.9) it falls in every walk clip within 100 steps): an expert that is to label noisy
+states trains under that noise.
 """
 
 from __future__ import annotations
@@ -32,13 +35,18 @@ EXPERT_INPUTS = [keys.OBSERVATION, keys.TASK_GOAL]
 class ResidualGaussian(nn.Module):
     """(observation, goal, reference action) -> (loc, scale)."""
 
-    def __init__(self, in_size: int, action_size: int, hidden: Sequence[int], init_log_std: float) -> None:
+    def __init__(self, in_size: int, action_size: int, hidden: Sequence[int], init_log_std: float,
+                 learn_std: bool = True) -> None:
         super().__init__()
         self.norm = RunningNorm(in_size)
         self.net = mlp([in_size, *hidden, action_size])
         nn.init.zeros_(self.net[-1].weight)  # start on the reference pose
         nn.init.zeros_(self.net[-1].bias)
-        self.log_std = nn.Parameter(torch.full((action_size,), init_log_std))
+        log_std = torch.full((action_size,), init_log_std)
+        if learn_std:
+            self.log_std = nn.Parameter(log_std)
+        else:  # a buffer under the same state_dict key: checkpoints load either way
+            self.register_buffer("log_std", log_std)
 
     def forward(self, observation: torch.Tensor, goal: torch.Tensor, ref_action: torch.Tensor):
         loc = ref_action + self.net(self.norm(torch.cat((observation, goal), dim=-1)))
@@ -50,17 +58,29 @@ def _input_size(env) -> int:
     return spec[keys.OBSERVATION].shape[-1] + spec[keys.TASK_GOAL].shape[-1]
 
 
-def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: float = -2.9) -> ProbabilisticActor:
-    """The expert policy for a tracking env; writes action, action_log_prob, loc, scale."""
+def make_tracking_expert(env, hidden: Sequence[int] = (512, 256), init_log_std: float = -2.9,
+                         fixed_log_std: float | None = None) -> ProbabilisticActor:
+    """The expert policy for a tracking env; writes action, action_log_prob, loc, scale. Its
+    log-std is learned from `init_log_std`, or held at `fixed_log_std` when that is given."""
     action_size = env.action_spec.shape[-1]
-    module = TensorDictModule(ResidualGaussian(_input_size(env), action_size, hidden, init_log_std),
-                              in_keys=[*EXPERT_INPUTS, REF_ACTION], out_keys=[keys.LOC, keys.SCALE])
+    learn = fixed_log_std is None
+    gaussian = ResidualGaussian(_input_size(env), action_size, hidden, init_log_std if learn else fixed_log_std,
+                                learn_std=learn)
+    module = TensorDictModule(gaussian, in_keys=[*EXPERT_INPUTS, REF_ACTION], out_keys=[keys.LOC, keys.SCALE])
     return ProbabilisticActor(module, in_keys=[keys.LOC, keys.SCALE], distribution_class=IndependentNormal,
                               spec=env.full_action_spec_unbatched, return_log_prob=True)
 
 
 def make_tracking_critic(env, hidden: Sequence[int] = (512, 256)) -> ValueOperator:
     return ValueOperator(NormalizedMLP(_input_size(env), hidden), in_keys=EXPERT_INPUTS)
+
+
+def hold_log_std(expert: ProbabilisticActor, log_std: float) -> None:
+    """Set a fixed-sigma expert's log-std (after a warm start loaded another expert's)."""
+    (gaussian,) = [m for m in expert.modules() if isinstance(m, ResidualGaussian)]
+    if isinstance(gaussian.log_std, nn.Parameter):
+        raise ValueError("this expert learns its log-std: build it with make_tracking_expert(fixed_log_std=...)")
+    gaussian.log_std.fill_(log_std)
 
 
 DEFAULT_HIDDEN = (512, 256)  # the expert's layers where a checkpoint does not record them (the shipped ones)

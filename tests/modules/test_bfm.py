@@ -89,18 +89,27 @@ def test_outside_training_only_the_tokens_some_row_sees_are_encoded_with_the_sam
 
 
 @pytest.mark.parametrize("training", [False, True])
-def test_the_state_query_shortcut_matches_the_full_transformer(training):
-    model = _model().train(training)
-    tokens, visible = model.tokens(**_inputs(n=6))
-    full = model.transformer(tokens, src_key_padding_mask=~visible)[:, 0]
-    *layers, last = model.transformer.layers
-    x = tokens
-    for layer in layers:
-        x = layer(x, src_key_padding_mask=~visible)
-    from tasktokens.modules.bfm import _state_token_output
+def test_the_batch_first_layers_match_torchs_transformer_in_value_and_gradient(training):
+    from tasktokens.modules.bfm import _encoder_layer
 
-    torch.testing.assert_close(_state_token_output(last, x, ~visible), full)
+    model = _model().train(training)
+    inputs = _inputs(n=6)
+    inputs["target_mask"] = torch.rand(6, NUM_TARGETS, generator=torch.Generator().manual_seed(1)) < 0.5
+    tokens, visible = model.tokens(**inputs)  # each row sees its own targets
+    tokens = tokens.detach().requires_grad_(True)
+    ours, theirs = tokens, tokens
+    *layers, last = model.transformer.layers
+    for layer in layers:
+        ours, theirs = _encoder_layer(layer, ours, visible), layer(theirs, src_key_padding_mask=~visible)
+        torch.testing.assert_close(ours[visible], theirs[visible])  # a hidden token's own output is never read
+    state = _encoder_layer(last, ours, visible, queries=1)[:, 0]
+    torch.testing.assert_close(state, last(theirs, src_key_padding_mask=~visible)[:, 0])
+    full = model.transformer(tokens, src_key_padding_mask=~visible)[:, 0]
     torch.testing.assert_close(model.prior(tokens, visible)[0], model.prior_mu(full))
+    (grad_ours,) = torch.autograd.grad(state.square().sum(), tokens)
+    (grad_theirs,) = torch.autograd.grad(full.square().sum(), tokens)
+    torch.testing.assert_close(grad_ours, grad_theirs)
+    assert (~visible).any() and (grad_ours[~visible] == 0).all()  # hidden tokens reach nothing
 
 
 def test_frozen_bfm_gets_no_gradient_and_no_update_while_an_extra_token_does():

@@ -54,3 +54,28 @@ def test_value_loss_lives_in_normalised_units(motion):
     outputs = critic(data.clone()).get("state_value")
     assert torch.allclose(outputs, 100.0 + 50.0 * head.net(data["observation"], data["task", "goal"],
                                                               data["task", "body_pos"]), atol=1e-4)
+
+
+def test_the_batch_first_bfm_gives_the_loss_and_gradients_of_torchs_transformer(motion, monkeypatch):
+    """The BFM's own attention path (modules/bfm.py, for speed) against nn.TransformerEncoderLayer's
+    on one PPO batch: the same loss terms and the same task-encoder gradients."""
+    import tasktokens.modules.bfm as bfm_module
+
+    def torchs(layer, x, visible, queries=None):
+        out = layer(x, src_key_padding_mask=~visible)
+        return out if queries is None else out[:, :queries]
+
+    bfm, actor, critic, data = _setup(motion)
+    loss = make_ppo_loss(actor, critic)
+    results = []
+    for path in (bfm_module._encoder_layer, torchs):
+        monkeypatch.setattr(bfm_module, "_encoder_layer", path)
+        loss.zero_grad()
+        out = loss(data.clone())
+        (out["loss_objective"] + out["loss_critic"] + out["loss_bounds"]).backward()
+        grads = [p.grad.clone() for p in actor.parameters() if p.requires_grad]
+        results.append(([out[k].detach() for k in ("loss_objective", "loss_critic", "loss_bounds")], grads))
+    (ours, our_grads), (theirs, their_grads) = results
+    torch.testing.assert_close(ours, theirs)
+    torch.testing.assert_close(our_grads, their_grads)
+    assert any(g.abs().sum() > 0 for g in our_grads)

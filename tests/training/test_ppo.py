@@ -190,6 +190,29 @@ def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys, cli_fails):
     cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"], "unknown clips.*moonwalk.*available.*walk")
 
 
+def test_cli_expert_warm_starts_and_holds_a_fixed_sigma(tmp_path, capsys, cli_fails):
+    """--init starts a new expert from another's weights; --fixed-log-std holds its sigma there (not
+    the learned one it loaded, and no Adam step moves it); a resume with another sigma is refused."""
+    from tasktokens.cli import main
+
+    tiny = ["--clips", "walk", "--envs", "4", "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"]
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "a"), "--frames", "64", *tiny])
+    learned = load_checkpoint(tmp_path / "a" / "checkpoint.pt")["actor"]
+    log_std_key = next(k for k in learned if k.endswith("log_std"))
+    assert not torch.allclose(learned[log_std_key], torch.full_like(learned[log_std_key], -2.9))  # it was learned
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--frames", "128", "--init",
+          str(tmp_path / "a" / "checkpoint.pt"), "--fixed-log-std", "-2.5", *tiny])
+    assert "warm start from" in capsys.readouterr().out
+    record = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert record["metadata"]["expert_fixed_log_std"] == -2.5
+    torch.testing.assert_close(record["actor"][log_std_key], torch.full_like(learned[log_std_key], -2.5))
+    net = [k for k in learned if k.endswith("net.0.weight")]
+    step = (record["actor"][net[0]] - learned[net[0]]).abs().max()
+    assert 0 < step < 0.01  # trained on from the init: 16 Adam steps at lr 1e-4 away from it
+    cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--frames", "192", *tiny],
+              "trained with --fixed-log-std -2.5")
+
+
 def test_the_default_loss_is_the_configs(tmp_path, monkeypatch):
     """One source of the loss settings: train_ppo without a loss builds make_ppo_loss from the config."""
     from tasktokens.objectives.ppo import TaskTokensPPOLoss
