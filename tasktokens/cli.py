@@ -171,7 +171,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
-                           kl_free_nats=args.kl_free_nats)
+                           kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern)
     result = distill(env, expert, student, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
@@ -259,6 +259,14 @@ def _non_negative_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not (math.isfinite(value) and value >= 0):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def _probability(text: str) -> float:
+    """argparse type of a probability in [0, 1]."""
+    value = _non_negative_float(text)
+    if value > 1:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
     return value
 
 
@@ -651,6 +659,9 @@ def _add_pretrain_distill_parser(sub) -> None:
                         "(the reference's DAgger) or z = mu_prior")
     p.add_argument("--kl-free-nats", type=_non_negative_float, default=0.0,
                    help="free bits: the KL is not penalised below this many nats (0: always)")
+    p.add_argument("--jc-pattern", type=_probability, default=0.0, metavar="P",
+                   help="the share of episodes conditioned as the tasks' J.C. priors do (the t+10 pelvis and root "
+                        "velocity, the far pelvis) instead of by MaskedMimic's random masks")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--clips", nargs="+", default=None,
                    help="distill on these clips (and their mirrors) only: those the labellers track")

@@ -65,6 +65,7 @@ class DistillConfig:
     noise_ramp_frames: int = 0
     rollout_latent: str = "posterior"
     kl_free_nats: float = 0.0
+    jc_pattern: float = 0.0  # the share of episodes conditioned as the tasks' J.C. priors do (training/masking.py)
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
@@ -80,6 +81,8 @@ class DistillConfig:
             raise ValueError("noise_ramp_start / noise_ramp_frames ramp the rollout noise in: give rollout_log_std too")
         if not (math.isfinite(self.kl_free_nats) and self.kl_free_nats >= 0):
             raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
+        if not 0.0 <= self.jc_pattern <= 1.0:
+            raise ValueError(f"jc_pattern must be a probability in [0, 1], got {self.jc_pattern}")
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""
@@ -183,7 +186,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     broadcast_module(student)
     generator = torch.Generator().manual_seed(seed + frames)
     n = env.batch_size.numel()
-    masker = TargetMasker(n, generator)
+    masker = TargetMasker(n, generator, jc_pattern=config.jc_pattern)
     loss_fn = DistillationLoss(student)
     expert.eval()
     student.eval()

@@ -14,6 +14,13 @@ Per episode: the text is shown with probability 0.5; the far target with probabi
 the reference code never showed it, so far-target prompts such as Reach's were out of
 distribution), with entries drawn as above; and where either is shown, with probability 0.2 the
 near tokens stay hidden for the whole episode, so that only the text and the far target condition it.
+
+Ours, beside MaskedMimic's: with probability `jc_pattern` an episode is conditioned instead as the
+tasks' J.C. priors condition the BFM (Direction's, `envs/tasks/direction.py`): the t+10 token alone
+among the near ones, showing the pelvis (translation and rotation) and the root velocity, and the
+far token the pelvis translation. Random masks almost never leave exactly that (the t+10 token alone
+needs nine steps of time gap in a row), and on motion set v2 a student distilled without it tracks
+8% of the clips from the pelvis alone against 46% from sparse prompts (`pretraining/distill_v3`).
 """
 
 from __future__ import annotations
@@ -21,11 +28,22 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK, feature_mask
+from tasktokens.envs.priors import (ENTRIES, NEAR_STEPS, PELVIS, ROOT, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT,
+                                    TEXT_MASK, TRANSLATION, feature_mask)
 
 FEW_ENTRIES = (3, 0.1)  # (at most this many entries, with this probability) when a mask is redrawn
 GAP_STEPS = 11  # the longest time gap, in steps
 LONG_GAP_STEPS = 44  # ... when long-horizon conditioning (text, far target) is shown
+
+
+def jc_slots() -> tuple[torch.Tensor, torch.Tensor]:
+    """(near (NEAR_STEPS, ENTRIES, 2), far (ENTRIES, 2)) bool: the slots of the J.C. pattern."""
+    near = torch.zeros(NEAR_STEPS, ENTRIES, 2, dtype=torch.bool)
+    near[NEAR_STEPS - 1, PELVIS] = True
+    near[NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+    far = torch.zeros(ENTRIES, 2, dtype=torch.bool)
+    far[PELVIS, TRANSLATION] = True
+    return near, far
 
 
 class TargetMasker:
@@ -34,15 +52,17 @@ class TargetMasker:
 
     def __init__(self, num_envs: int, generator: torch.Generator | None = None, repeat: float = 0.98,
                  time_gap: float = 0.1, far_visible: float = 0.5, text_visible: float = 0.5,
-                 full_visible: float = 0.1, long_term_only: float = 0.2) -> None:
+                 full_visible: float = 0.1, long_term_only: float = 0.2, jc_pattern: float = 0.0) -> None:
         for name, p in (("repeat", repeat), ("time_gap", time_gap), ("far_visible", far_visible),
                         ("text_visible", text_visible), ("full_visible", full_visible),
-                        ("long_term_only", long_term_only)):
+                        ("long_term_only", long_term_only), ("jc_pattern", jc_pattern)):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {p}")
         self.num_envs, self.generator = num_envs, generator
         self.repeat, self.time_gap, self.full_visible = repeat, time_gap, full_visible
         self.far_visible, self.text_visible, self.long_term_only = far_visible, text_visible, long_term_only
+        self.jc_pattern = jc_pattern
+        self.jc = torch.zeros(num_envs, dtype=torch.bool)  # episodes conditioned as the J.C. priors do
         self.entering = torch.zeros(num_envs, ENTRIES, 2, dtype=torch.bool)  # the mask entering at t+10
         self.window = torch.zeros(num_envs, NEAR_STEPS, ENTRIES, 2, dtype=torch.bool)  # t+1 .. t+10
         self.far = torch.zeros(num_envs, ENTRIES, 2, dtype=torch.bool)
@@ -80,6 +100,8 @@ class TargetMasker:
         self.text_on[envs] = self._rand(n) < self.text_visible
         self.near_off[envs] = self.long_term()[envs] & (self._rand(n) < self.long_term_only)
         self.gap_left[envs] = 0
+        if self.jc_pattern:  # drawn only when asked, so that the default draws what it always drew
+            self.jc[envs] = self._rand(n) < self.jc_pattern
 
     def advance(self, envs: torch.Tensor) -> None:
         """One step for the envs marked (N,) bool: the window moves and a new mask enters at t+10."""
@@ -101,6 +123,9 @@ class TargetMasker:
         self.start_episodes(start)
         near = self.window & ~self.near_off[:, None, None, None]
         slots = torch.cat((near, self.far.unsqueeze(1)), dim=1)
+        if self.jc.any():
+            jc_near, jc_far = jc_slots()
+            slots[self.jc] = torch.cat((jc_near, jc_far.unsqueeze(0)), dim=0)
         show_targets(td, slots, slots.flatten(2).any(-1))
         text = self.text_on.unsqueeze(1) & td.get(TEXT_MASK)
         td.set(TEXT_MASK, text)

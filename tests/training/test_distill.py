@@ -1,3 +1,4 @@
+import json
 import pytest
 import torch
 
@@ -196,11 +197,15 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
     init = load_bfm(tmp_path / "student" / "student.pt")
     main(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), "--clips", "walk", *flags, "--seed", "1",
           "--init", str(tmp_path / "student" / "student.pt")])
-    main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1"])
+    main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1",
+          "--jc-pattern", "0.5"])
+    assert json.loads((tmp_path / "cold" / "distill_config.json").read_text())["jc_pattern"] == 0.5
     gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
                           zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
     assert gap("warm") < 0.01 < gap("cold")  # four Adam steps from the init, not a new seed's weights
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", *flags],
               "unknown clips.*moonwalk")
+    cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, "--jc-pattern", "1.5"],
+              "expected a probability")
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
                "--specialist", f"run={expert / 'checkpoint.pt'}"], "--specialist takes clips of")

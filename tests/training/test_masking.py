@@ -84,3 +84,18 @@ def test_long_term_only_episodes_hide_every_near_token(motion):
     near = out[TARGET_MASK][:, :NEAR_STEPS].any(1)
     assert 0 < long_term.sum() < 256
     assert not near[long_term].any() and near[~long_term].all()  # an episode with nothing else keeps its near tokens
+
+
+def test_jc_pattern_episodes_are_conditioned_as_directions_jc_prior(motion):
+    n = 256
+    td = make_env("tracking", n, seed=0, priors="jc+text", motion=motion).reset()
+    masker = TargetMasker(n, torch.Generator().manual_seed(0), jc_pattern=0.5)
+    out = _steps(masker, td, 3)
+    jc = masker.jc
+    assert 0.35 < jc.float().mean() < 0.65
+    direction = make_env("direction", 1, seed=0, priors="jc").reset()
+    for key in (TARGET_SLOTS, TARGET_MASK):
+        expected = direction[key].expand(int(jc.sum()), *direction[key].shape[1:])
+        assert torch.equal(out[key][jc], expected)
+    assert not (out[TARGET_MASK][~jc] == direction[TARGET_MASK]).all(-1).all()  # the others: random masks
+    assert not TargetMasker(n, torch.Generator().manual_seed(0)).jc.any()  # off by default
