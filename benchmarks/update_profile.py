@@ -60,19 +60,13 @@ def one_update(method: str, config: TaskTokensConfig):
     return update
 
 
-def torchs_layer(layer, x, visible, queries=None):
-    """bfm._encoder_layer as nn.TransformerEncoderLayer's own forward computes it."""
-    out = layer(x, src_key_padding_mask=~visible)
-    return out if queries is None else out[:, :queries]
-
-
 def layer_paths(config: TaskTokensConfig, rounds: int) -> dict[str, float]:
     """Median seconds of one Task Tokens update with each layer path, timed in alternation."""
     update, ours = one_update("task_tokens", config), bfm_module._encoder_layer
     times: dict[str, list[float]] = {"ours": [], "torch": []}
     try:
         for _ in range(rounds):
-            for name, path in (("ours", ours), ("torch", torchs_layer)):
+            for name, path in (("ours", ours), ("torch", bfm_module.torch_encoder_layer)):
                 bfm_module._encoder_layer = path
                 start = time.perf_counter()
                 update()

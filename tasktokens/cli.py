@@ -171,7 +171,8 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
-                           kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern)
+                           kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern,
+                           prior_weight=args.prior_action_weight)
     result = distill(env, expert, student, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
@@ -658,7 +659,10 @@ def _add_pretrain_distill_parser(sub) -> None:
                    help="the latent the student acts on in rollouts: the posterior's with a per-episode noise "
                         "(the reference's DAgger) or z = mu_prior")
     p.add_argument("--kl-free-nats", type=_non_negative_float, default=0.0,
-                   help="free bits: the KL is not penalised below this many nats (0: always)")
+                   help="free bits: a sample's KL is not penalised below this many nats (0: always)")
+    p.add_argument("--prior-action-weight", type=_non_negative_float, default=0.0, metavar="W",
+                   help="add W x the MSE of the action decoded from z = mu_prior, the latent inference acts on "
+                        "(0: the posterior's action alone, as MaskedMimic)")
     p.add_argument("--jc-pattern", type=_probability, default=0.0, metavar="P",
                    help="the share of episodes conditioned as the tasks' J.C. priors do (the t+10 pelvis and root "
                         "velocity, the far pelvis) instead of by MaskedMimic's random masks")

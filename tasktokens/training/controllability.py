@@ -177,7 +177,7 @@ def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int
         with torch.no_grad():
             mu_p, logvar_p = bfm.prior(*bfm.tokens(**inputs))
             mu_e, logvar_e = bfm.posterior_residual(inputs["observation"], unmasked_future(td))
-            kls.append(kl_residual(mu_p, logvar_p, mu_e, logvar_e).item())
+            kls.append(kl_residual(mu_p, logvar_p, mu_e, logvar_e).mean().item())
             td["action"] = bfm.decode(inputs["observation"], mu_p).clamp(-1.0, 1.0)
         out, td = env.step_and_maybe_reset(td)
         start = out["next", keys.DONE].reshape(num_envs)

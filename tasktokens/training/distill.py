@@ -15,8 +15,9 @@ exploration noise of PPO through the frozen BFM leads to, and it falls there
 `noise_ramp_frames`), so that the states it reaches stay ones the student can be taught.
 `rollout_latent="posterior"` acts, as the reference's DAgger does, on the posterior latent with
 a noise drawn once per episode (z = mu_p + mu_e + sigma_e * eps); "prior" acts on z = mu_p.
-`kl_free_nats` is a floor below which the KL is not penalised (free bits): with the ramped
+`kl_free_nats` is a floor below which a sample's KL is not penalised (free bits): with the ramped
 coefficient alone the KL of the shipped BFM fell to 6e-4 nats and the decoder stopped reading z.
+`prior_weight` also trains the action decoded from z = mu_prior (objectives/distillation.py).
 Normalisers move between iterations only, as in training/ppo.py.
 Resumable: the student (a BFM checkpoint), the optimiser state and the env's (the tracking
 curriculum) are written atomically every few minutes and at the end.
@@ -65,6 +66,7 @@ class DistillConfig:
     noise_ramp_frames: int = 0
     rollout_latent: str = "posterior"
     kl_free_nats: float = 0.0
+    prior_weight: float = 0.0  # weight of the MSE of the prior latent's action (objectives/distillation.py)
     jc_pattern: float = 0.0  # the share of episodes conditioned as the tasks' J.C. priors do (training/masking.py)
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
@@ -81,6 +83,8 @@ class DistillConfig:
             raise ValueError("noise_ramp_start / noise_ramp_frames ramp the rollout noise in: give rollout_log_std too")
         if not (math.isfinite(self.kl_free_nats) and self.kl_free_nats >= 0):
             raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
+        if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
+            raise ValueError(f"prior_weight must be a finite number >= 0, got {self.prior_weight}")
         if not 0.0 <= self.jc_pattern <= 1.0:
             raise ValueError(f"jc_pattern must be a probability in [0, 1], got {self.jc_pattern}")
 
@@ -233,7 +237,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                     for idx in torch.randperm(len(batch), generator=generator).split(local_minibatch):
                         mb = batch[idx]
                         losses = loss_fn({k: mb.get(k) for k in BFM_INPUTS}, mb.get(keys.FUTURE), mb.get(keys.LABEL), beta,
-                                         config.kl_free_nats)
+                                         config.kl_free_nats, config.prior_weight)
                         optimizer.zero_grad()
                         losses["loss"].backward()
                         average_gradients(student.parameters())
@@ -241,7 +245,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                         optimizer.step()
                 _refresh_normalizers(student, gather_batch(batch))
                 frames += len(batch) * ranks
-                stats = {"mse": losses["mse"].item(), "kl": losses["kl"].item(), "beta": beta, "expert_share": share,
+                stats = {**{k: losses[k].item() for k in losses if k != "loss"}, "beta": beta, "expert_share": share,
                          "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std}
                 for name, value in stats.items() if leader else ():
                     logger.log_scalar(name, value, step=frames)

@@ -28,22 +28,12 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from tasktokens.envs.priors import (ENTRIES, NEAR_STEPS, PELVIS, ROOT, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT,
-                                    TEXT_MASK, TRANSLATION, feature_mask)
+from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK, feature_mask
+from tasktokens.envs.tasks.direction import jc_slots
 
 FEW_ENTRIES = (3, 0.1)  # (at most this many entries, with this probability) when a mask is redrawn
 GAP_STEPS = 11  # the longest time gap, in steps
 LONG_GAP_STEPS = 44  # ... when long-horizon conditioning (text, far target) is shown
-
-
-def jc_slots() -> tuple[torch.Tensor, torch.Tensor]:
-    """(near (NEAR_STEPS, ENTRIES, 2), far (ENTRIES, 2)) bool: the slots of the J.C. pattern."""
-    near = torch.zeros(NEAR_STEPS, ENTRIES, 2, dtype=torch.bool)
-    near[NEAR_STEPS - 1, PELVIS] = True
-    near[NEAR_STEPS - 1, ROOT, TRANSLATION] = True
-    far = torch.zeros(ENTRIES, 2, dtype=torch.bool)
-    far[PELVIS, TRANSLATION] = True
-    return near, far
 
 
 class TargetMasker:
@@ -124,8 +114,7 @@ class TargetMasker:
         near = self.window & ~self.near_off[:, None, None, None]
         slots = torch.cat((near, self.far.unsqueeze(1)), dim=1)
         if self.jc.any():
-            jc_near, jc_far = jc_slots()
-            slots[self.jc] = torch.cat((jc_near, jc_far.unsqueeze(0)), dim=0)
+            slots[self.jc] = jc_slots()
         show_targets(td, slots, slots.flatten(2).any(-1))
         text = self.text_on.unsqueeze(1) & td.get(TEXT_MASK)
         td.set(TEXT_MASK, text)

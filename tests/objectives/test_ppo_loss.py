@@ -61,14 +61,10 @@ def test_the_batch_first_bfm_gives_the_loss_and_gradients_of_torchs_transformer(
     on one PPO batch: the same loss terms and the same task-encoder gradients."""
     import tasktokens.modules.bfm as bfm_module
 
-    def torchs(layer, x, visible, queries=None):
-        out = layer(x, src_key_padding_mask=~visible)
-        return out if queries is None else out[:, :queries]
-
     bfm, actor, critic, data = _setup(motion)
     loss = make_ppo_loss(actor, critic)
     results = []
-    for path in (bfm_module._encoder_layer, torchs):
+    for path in (bfm_module._encoder_layer, bfm_module.torch_encoder_layer):
         monkeypatch.setattr(bfm_module, "_encoder_layer", path)
         loss.zero_grad()
         out = loss(data.clone())

@@ -13,8 +13,8 @@ TINY = BFMConfig.tiny()
 
 def test_kl_is_zero_for_a_residual_of_nothing_and_grows_with_it():
     mu, logvar = torch.zeros(4, 8), torch.zeros(4, 8)
-    assert kl_residual(mu, logvar, mu, logvar) == 0
-    assert kl_residual(mu, logvar, mu + 1, logvar) > 0
+    assert (kl_residual(mu, logvar, mu, logvar) == 0).all()
+    assert (kl_residual(mu, logvar, mu + 1, logvar) > 0).all()
     assert kl_coefficient(0, 100) == 1e-4 and kl_coefficient(100, 100) == 1e-2 and kl_coefficient(500, 100) == 1e-2
 
 
@@ -120,32 +120,53 @@ def test_rollout_noise_ramps_in_from_its_start():
         DistillConfig(noise_ramp_frames=-1)
 
 
-def test_kl_below_the_free_nats_floor_is_not_penalised():
+def _loss_case(n: int = 8):
     torch.manual_seed(0)
     student = BehaviorFoundationModel(TINY)
-    loss_fn = DistillationLoss(student)
-    env = make_env("tracking", 4, seed=0, priors="jc+text")
-    td = env.reset()
-    inputs, future = bfm_inputs(td), unmasked_future(td)
-    label = torch.zeros(4, TINY.action_size)
+    td = make_env("tracking", n, seed=0, priors="jc+text").reset()
+    return student, DistillationLoss(student), bfm_inputs(td), unmasked_future(td), torch.zeros(n, TINY.action_size)
+
+
+def test_kl_below_the_free_nats_floor_is_not_penalised_sample_by_sample():
+    student, loss_fn, inputs, future, label = _loss_case()
+    with torch.no_grad():
+        per_sample = kl_residual(*student.prior(*student.tokens(**inputs)), *student.posterior_residual(inputs["observation"], future))
     torch.manual_seed(1)
     plain = loss_fn(inputs, future, label, beta=1.0)
+    assert plain["kl"].item() == pytest.approx(per_sample.mean().item())
+    above_all = per_sample.max().item() + 1.0
     torch.manual_seed(1)
-    floored = loss_fn(inputs, future, label, beta=1.0, free_nats=plain["kl"].item() + 1.0)
+    floored = loss_fn(inputs, future, label, beta=1.0, free_nats=above_all)
     assert plain["kl"] > 0 and floored["kl"] == plain["kl"]
-    assert (floored["loss"] - floored["mse"]).item() == pytest.approx(plain["kl"].item() + 1.0)  # the floor, a constant
+    assert (floored["loss"] - floored["mse"]).item() == pytest.approx(above_all)  # the floor, a constant
+
     def grads(beta: float, free_nats: float) -> list[torch.Tensor]:
         student.zero_grad()
         torch.manual_seed(1)
         loss_fn(inputs, future, label, beta=beta, free_nats=free_nats)["loss"].backward()
         return [p.grad.clone() for p in student.posterior.parameters()]
 
-    floor = plain["kl"].item() + 1.0
-    for with_floor, without_kl in zip(grads(1.0, floor), grads(0.0, 0.0)):  # under the floor: no KL pull
+    for with_floor, without_kl in zip(grads(1.0, above_all), grads(0.0, 0.0)):  # under the floor: no KL pull
         assert torch.allclose(with_floor, without_kl)
-    assert any(not torch.allclose(a, b) for a, b in zip(grads(1.0, 0.0), grads(0.0, 0.0)))
+    above_the_mean = 0.5 * (per_sample.mean() + per_sample.max()).item()  # the batch's mean is under it, one sample is not
+    assert any(not torch.allclose(a, b) for a, b in zip(grads(1.0, above_the_mean), grads(0.0, 0.0)))
     with pytest.raises(ValueError, match="kl_free_nats"):
         DistillConfig(kl_free_nats=-1.0)
+
+
+def test_the_prior_weight_adds_the_mse_of_the_action_inference_takes():
+    student, loss_fn, inputs, future, label = _loss_case()
+    label = label + 0.1
+    torch.manual_seed(1)
+    plain = loss_fn(inputs, future, label, beta=1e-2)
+    torch.manual_seed(1)
+    weighted = loss_fn(inputs, future, label, beta=1e-2, prior_weight=0.5)
+    with torch.no_grad():
+        inference = (student.eval()(**inputs) - label).pow(2).mean()
+    assert "prior_mse" not in plain and weighted["prior_mse"].item() == pytest.approx(inference.item(), rel=1e-5)
+    assert (weighted["loss"] - plain["loss"]).item() == pytest.approx(0.5 * inference.item(), rel=1e-5)
+    with pytest.raises(ValueError, match="prior_weight"):
+        DistillConfig(prior_weight=-0.5)
 
 
 def test_posterior_rollouts_read_the_episode_noise_and_prior_rollouts_do_not():
@@ -182,6 +203,8 @@ def test_a_noise_ramp_needs_a_noise_and_free_nats_are_checked_when_read(tmp_path
         DistillConfig(noise_ramp_frames=1000)
     cli_fails(["pretrain-distill", "--kl-free-nats", "nan", "--run-dir", str(tmp_path)],
               "argument --kl-free-nats: expected a finite number >= 0")
+    cli_fails(["pretrain-distill", "--prior-action-weight", "-1", "--run-dir", str(tmp_path)],
+              "argument --prior-action-weight: expected a finite number >= 0")
 
 
 def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
@@ -198,8 +221,10 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
     main(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), "--clips", "walk", *flags, "--seed", "1",
           "--init", str(tmp_path / "student" / "student.pt")])
     main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1",
-          "--jc-pattern", "0.5"])
-    assert json.loads((tmp_path / "cold" / "distill_config.json").read_text())["jc_pattern"] == 0.5
+          "--jc-pattern", "0.5", "--prior-action-weight", "0.5"])
+    config = json.loads((tmp_path / "cold" / "distill_config.json").read_text())
+    assert config["jc_pattern"] == 0.5 and config["prior_weight"] == 0.5
+    assert (tmp_path / "cold" / "distill" / "scalars" / "prior_mse.csv").exists()
     gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
                           zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
     assert gap("warm") < 0.01 < gap("cold")  # four Adam steps from the init, not a new seed's weights

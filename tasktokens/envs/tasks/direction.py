@@ -25,7 +25,9 @@ from torchrl.data import Binary, Composite
 from tasktokens import keys
 from tasktokens.envs.markers import arrow
 from tasktokens.envs.priors import (
+    ENTRIES,
     NEAR_STEPS,
+    NUM_TARGETS,
     PELVIS,
     PELVIS_WALK_HEIGHT,
     ROOT,
@@ -60,6 +62,17 @@ def direction_reward(velocity: np.ndarray, direction: np.ndarray, speed: np.ndar
     reward = np.exp(-(10 * error**2 + 0.1 * tangential**2))
     return np.where(along < -0.5, 0.0, reward), error
 
+
+
+def jc_slots() -> torch.Tensor:
+    """(NUM_TARGETS, ENTRIES, 2) bool, the [translation, rotation] slots that Direction's J.C. prior
+    shows: the pelvis and the root velocity in the t+10 token, the pelvis translation in the far
+    token. Distillation conditions episodes this way too (training/masking.py)."""
+    slots = torch.zeros(NUM_TARGETS, ENTRIES, 2, dtype=torch.bool)
+    slots[NEAR_STEPS - 1, PELVIS] = True
+    slots[NEAR_STEPS - 1, ROOT, TRANSLATION] = True
+    slots[NEAR_STEPS, PELVIS, TRANSLATION] = True
+    return slots
 
 class DirectionTask(Task):
     name = "direction"
@@ -155,10 +168,9 @@ class DirectionTask(Task):
         (pelvis translation)."""
         frames = walking_frames(ctx, as_float64(self.direction), as_float64(self.speed), as_float64(self.angle), self.dt,
                                 {PELVIS: PELVIS_WALK_HEIGHT})
-        frames.visible[:, [NEAR_STEPS - 1, NEAR_STEPS]] = True
-        frames.slots[:, NEAR_STEPS - 1, PELVIS] = True
-        frames.slots[:, NEAR_STEPS - 1, ROOT, TRANSLATION] = True
-        frames.slots[:, NEAR_STEPS, PELVIS, TRANSLATION] = True
+        slots = jc_slots()
+        frames.slots[:] = slots
+        frames.visible[:] = slots.flatten(1).any(-1)
         return Prior(frames)
 
     def markers(self, env_id: int) -> list:
