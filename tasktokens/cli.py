@@ -219,6 +219,8 @@ def _eval_tracking(args: argparse.Namespace) -> None:
     kind = checkpoint_kind(record)
     if args.bfm is not None and kind != "task":
         raise ValueError("--bfm is for a task checkpoint (of `tasktokens train`)")
+    if args.latent != "prior" and kind == "expert":
+        raise ValueError("--latent is for a BFM; a stage-1 expert has no latent")
     if kind == "expert":
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
@@ -234,9 +236,9 @@ def _eval_tracking(args: argparse.Namespace) -> None:
             from tasktokens.modules.bfm import load_bfm
 
             bfm = load_bfm(args.checkpoint)
-        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c), motion, steps) for c in ev.CONDITIONING}
+        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c, args.latent), motion, steps) for c in ev.CONDITIONING}
         zero_shot, bfm_hash = ev.zero_shot_walk(bfm, steps), content_hash(bfm)
-    report = {"checkpoint": str(args.checkpoint), "bfm_hash": bfm_hash, "per_clip": runs,
+    report = {"checkpoint": str(args.checkpoint), "bfm_hash": bfm_hash, "latent": args.latent, "per_clip": runs,
               "summary": {name: ev.summary(rows) for name, rows in runs.items()},
               "zero_shot_walk_forward_speed": zero_shot}
     for name, rows in runs.items():
@@ -790,6 +792,10 @@ def _add_eval_tracking_parser(sub) -> None:
                                                "(default: the one it names)")
     p.add_argument("--steps", type=POSITIVE, default=None, help="steps per clip (default 300: 10 s)")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
+    p.add_argument("--latent", default="prior", choices=["prior", "posterior"],
+                   help="a BFM acts on its prior's latent (as inference does) or on the posterior's mean, which "
+                        "sees the clip's unmasked future (as distillation's rollouts do): the gap is what the "
+                        "prior has not learnt")
     p.add_argument("--expert-hidden", type=int, nargs="+", default=None,
                    help="the expert's hidden layers, for a checkpoint that does not record them (default 512 256)")
     p.set_defaults(func=_eval_tracking)

@@ -6,7 +6,9 @@ whole clip; the figures per clip are success, mean body-position error (cm) and 
 BFM policies are evaluated under three conditionings, all from the clip's own future: full (every
 conditionable body and the root entry in every near-future token), sparse (pelvis, head and hands
 only) and pelvis_t+10 (the pelvis and the root velocity in the t+10 token alone: the pattern of
-Direction's J.C. prior, sparse in time as well).
+Direction's J.C. prior, sparse in time as well). They act on the prior's latent, as inference does,
+or on the posterior's mean, which sees the clip's whole unmasked future as distillation's rollouts
+do: where the posterior tracks a clip and the prior does not, the prior has not learnt that prompt.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, NU
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.modules.bfm import bfm_inputs
 from tasktokens.training import one_torch_thread
+from tasktokens.training.distill import student_mean, unmasked_future
 from tasktokens.training.masking import show_targets
 
 SUCCESS_DRIFT = 0.5
@@ -44,24 +47,29 @@ CONDITIONING = {
     "sparse": _conditioning(("pelvis", "head", "right_hand", "left_hand"), (False, False), range(NEAR_STEPS)),
     "pelvis_t+10": _conditioning(("pelvis",), (True, False), range(NEAR_STEPS - 1, NEAR_STEPS)),
 }
+LATENTS = ("prior", "posterior")
 Policy = Callable[[TensorDictBase], torch.Tensor]
 
 
-def bfm_policy(bfm, conditioning: str) -> Policy:
-    """The BFM's mean action with only the `conditioning` entries and near-future tokens shown."""
+def bfm_policy(bfm, conditioning: str, latent: str = "prior") -> Policy:
+    """The BFM's mean action with only the `conditioning` entries and near-future tokens shown, on
+    the prior's latent or on the posterior's mean (`latent`)."""
     if conditioning not in CONDITIONING:
         raise ValueError(f"conditioning must be one of {sorted(CONDITIONING)}, got {conditioning!r}")
+    if latent not in LATENTS:
+        raise ValueError(f"latent must be one of {LATENTS}, got {latent!r}")
     entries, tokens = CONDITIONING[conditioning]
 
     def act(td: TensorDictBase) -> torch.Tensor:
-        td = td.clone()
-        n = td.batch_size[0]
+        shown = td.clone()
+        n = shown.batch_size[0]
         near = torch.zeros(n, NUM_TARGETS, dtype=torch.bool)
         near[:, tokens] = True
-        show_targets(td, entries.expand(n, -1, -1), near)
-        td.set(TEXT_MASK, torch.zeros(n, 1, dtype=torch.bool))
+        show_targets(shown, entries.expand(n, -1, -1), near)
+        shown.set(TEXT_MASK, torch.zeros(n, 1, dtype=torch.bool))
         with torch.no_grad():
-            return bfm(**bfm_inputs(td))
+            noise = torch.zeros(n, bfm.config.latent)
+            return student_mean(bfm, bfm_inputs(shown), unmasked_future(td), noise, latent)
 
     return act
 

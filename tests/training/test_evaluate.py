@@ -76,6 +76,24 @@ def test_pelvis_t10_conditioning_shows_one_token_only(two_clips):
     assert not torch.equal(policy(td), policy(last))
 
 
+
+def test_the_posterior_latent_sees_the_future_that_the_prompt_hides(two_clips):
+    """latent="posterior" acts as distillation's rollouts do, on the whole unmasked future."""
+    from tasktokens.envs import make_env
+    from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES, TARGETS
+
+    torch.manual_seed(0)
+    bfm = BehaviorFoundationModel(TINY).eval()
+    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    foot = CONDITIONABLE_BODIES.index("right_foot") * BODY_FEATURES
+    moved = td.clone()
+    moved.get(TARGETS)[:, 3, foot : foot + 6] += 1.0  # hidden from the pelvis_t+10 prompt
+    prior, posterior = bfm_policy(bfm, "pelvis_t+10"), bfm_policy(bfm, "pelvis_t+10", latent="posterior")
+    assert torch.equal(prior(td), prior(moved))
+    assert not torch.equal(posterior(td), posterior(moved))
+    with pytest.raises(ValueError, match="latent must be one of"):
+        bfm_policy(bfm, "full", latent="median")
+
 def test_tracking_figures_do_not_depend_on_the_thread_count(motion):
     """Two torch threads sum a matmul in another order than one; the evaluation runs on one."""
     bfm = load_bfm()

@@ -187,6 +187,7 @@ def test_cli_expert_on_a_subset_of_clips(tmp_path, capsys, cli_fails):
     assert record["metadata"]["expert_hidden"] == [16]  # the checkpoint says its architecture
     main(["eval-tracking", str(tmp_path / "checkpoint.pt"), "--steps", "2"])  # so no --expert-hidden is needed
     assert "== expert:" in capsys.readouterr().out
+    cli_fails(["eval-tracking", str(tmp_path / "checkpoint.pt"), "--latent", "posterior"], "a stage-1 expert has no latent")
     cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", "--frames", "64"], "unknown clips.*moonwalk.*available.*walk")
 
 
