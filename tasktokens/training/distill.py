@@ -250,7 +250,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 for name, value in stats.items() if leader else ():
                     logger.log_scalar(name, value, step=frames)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)
-                bar.update(len(batch))
+                bar.update(len(batch) * ranks)  # global frames, as the bar's total
                 if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
                     save()
                     last_save = time.perf_counter()

@@ -360,7 +360,7 @@ def _train_ppo(env, actor, critic, config: PPOConfig, run_dir: Path, resume: boo
                 stats.update(evaluation)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()
                                  if k in ("episode_length", "reward_per_step", "eval_success_rate")}, refresh=False)
-                bar.update(data.numel())
+                bar.update(frames - before)  # global frames, as the bar's total
                 if time.perf_counter() - last_save > 60 * config.checkpoint_minutes:
                     save()
                     last_save = time.perf_counter()

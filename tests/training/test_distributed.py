@@ -78,6 +78,7 @@ def test_torchrun_trains_from_the_command_line_and_rank_0_reports_once(tmp_path)
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.count("direction / ppo after 256 frames") == 1
+    assert "256/256" in out.stderr  # the bar counts every rank's frames, as its total does
     assert load_checkpoint(run / "checkpoint.pt")["frames"] == 256
 
 
