@@ -140,13 +140,13 @@ def _encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, visible: 
     return layer.norm2(h + layer.dropout2(layer.linear2(layer.dropout(layer.activation(layer.linear1(h))))))
 
 
-
 def torch_encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, visible: torch.Tensor,
                         queries: int | None = None) -> torch.Tensor:
     """What `_encoder_layer` computes, by nn.TransformerEncoderLayer's own forward: the path it
     replaces, kept as the reference that tests and benchmarks/update_profile.py compare it with."""
     out = layer(x, src_key_padding_mask=~visible)
     return out if queries is None else out[:, :queries]
+
 
 class BehaviorFoundationModel(nn.Module):
     """(state, prior tokens, extra tokens) -> action mean, through a masked transformer."""

@@ -44,14 +44,20 @@ def test_bad_conditioning_and_drift_are_refused():
         TrackingTask(drift=0.0)
 
 
-def test_sparse_conditioning_hides_the_other_bodies_features(two_clips):
-    """Under sparse conditioning, what a foot's targets say cannot change the action."""
+def _untrained_bfm_and_first_state(motion):
+    """A seeded tiny BFM in eval mode and the first state of two tracking envs on `motion`."""
     from tasktokens.envs import make_env
-    from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES, TARGETS
 
     torch.manual_seed(0)
     bfm = BehaviorFoundationModel(TINY).eval()
-    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    return bfm, make_env(TrackingTask(motion), 2, priors="jc", motion=motion).reset()
+
+
+def test_sparse_conditioning_hides_the_other_bodies_features(two_clips):
+    """Under sparse conditioning, what a foot's targets say cannot change the action."""
+    from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES, TARGETS
+
+    bfm, td = _untrained_bfm_and_first_state(two_clips)
     foot = CONDITIONABLE_BODIES.index("right_foot") * BODY_FEATURES
     moved = td.clone()
     moved.get(TARGETS)[..., foot : foot + 6] += 1.0  # the foot's translation features
@@ -62,12 +68,9 @@ def test_sparse_conditioning_hides_the_other_bodies_features(two_clips):
 
 def test_pelvis_t10_conditioning_shows_one_token_only(two_clips):
     """Direction's J.C. pattern: the pelvis in the t+10 token; the other near tokens are hidden."""
-    from tasktokens.envs import make_env
     from tasktokens.envs.priors import NEAR_STEPS, TARGETS
 
-    torch.manual_seed(0)
-    bfm = BehaviorFoundationModel(TINY).eval()
-    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    bfm, td = _untrained_bfm_and_first_state(two_clips)
     policy = bfm_policy(bfm, "pelvis_t+10")
     earlier, last = td.clone(), td.clone()
     earlier.get(TARGETS)[:, NEAR_STEPS - 2, :6] += 1.0  # the pelvis translation at t+9
@@ -76,15 +79,11 @@ def test_pelvis_t10_conditioning_shows_one_token_only(two_clips):
     assert not torch.equal(policy(td), policy(last))
 
 
-
 def test_the_posterior_latent_sees_the_future_that_the_prompt_hides(two_clips):
     """latent="posterior" acts as distillation's rollouts do, on the whole unmasked future."""
-    from tasktokens.envs import make_env
     from tasktokens.envs.priors import BODY_FEATURES, CONDITIONABLE_BODIES, TARGETS
 
-    torch.manual_seed(0)
-    bfm = BehaviorFoundationModel(TINY).eval()
-    td = make_env(TrackingTask(two_clips), 2, priors="jc", motion=two_clips).reset()
+    bfm, td = _untrained_bfm_and_first_state(two_clips)
     foot = CONDITIONABLE_BODIES.index("right_foot") * BODY_FEATURES
     moved = td.clone()
     moved.get(TARGETS)[:, 3, foot : foot + 6] += 1.0  # hidden from the pelvis_t+10 prompt

@@ -63,7 +63,6 @@ def direction_reward(velocity: np.ndarray, direction: np.ndarray, speed: np.ndar
     return np.where(along < -0.5, 0.0, reward), error
 
 
-
 def jc_slots() -> torch.Tensor:
     """(NUM_TARGETS, ENTRIES, 2) bool, the [translation, rotation] slots that Direction's J.C. prior
     shows: the pelvis and the root velocity in the t+10 token, the pelvis translation in the far
@@ -73,6 +72,7 @@ def jc_slots() -> torch.Tensor:
     slots[NEAR_STEPS - 1, ROOT, TRANSLATION] = True
     slots[NEAR_STEPS, PELVIS, TRANSLATION] = True
     return slots
+
 
 class DirectionTask(Task):
     name = "direction"
