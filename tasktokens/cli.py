@@ -171,7 +171,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
-                           kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern,
+                           kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern, walk_prompts=args.walk_prompts,
                            prior_weight=args.prior_action_weight)
     result = distill(env, expert, student, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
@@ -668,6 +668,9 @@ def _add_pretrain_distill_parser(sub) -> None:
     p.add_argument("--jc-pattern", type=_probability, default=0.0, metavar="P",
                    help="the share of episodes conditioned as the tasks' J.C. priors do (the t+10 pelvis and root "
                         "velocity, the far pelvis) instead of by MaskedMimic's random masks")
+    p.add_argument("--walk-prompts", type=_probability, default=0.0, metavar="P",
+                   help="the share of locomotion episodes conditioned by Direction's hand-made walking prompt "
+                        "fitted to the clip (its speed and direction over the next second) instead of its own future")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--clips", nargs="+", default=None,
                    help="distill on these clips (and their mirrors) only: those the labellers track")

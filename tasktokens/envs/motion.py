@@ -34,6 +34,13 @@ from tasktokens.envs.rotations import (
 from tasktokens.envs.sim import BatchedSim
 
 MIRROR_SUFFIX = "_mirror"
+LOCOMOTION = ("walk", "turn", "run", "jog", "stand")  # name prefixes of the locomotion clips
+
+
+def is_locomotion(name: str) -> bool:
+    """A walk, turn, run, jog or stand clip (or a synthetic one made of them, or a mirror of one):
+    what a hand-made walking prompt can describe."""
+    return name.removesuffix(MIRROR_SUFFIX).startswith(LOCOMOTION)
 
 
 def default_motion_dir() -> Path:

@@ -18,6 +18,9 @@ a noise drawn once per episode (z = mu_p + mu_e + sigma_e * eps); "prior" acts o
 `kl_free_nats` is a floor below which a sample's KL is not penalised (free bits): with the ramped
 coefficient alone the KL of the shipped BFM fell to 6e-4 nats and the decoder stopped reading z.
 `prior_weight` also trains the action decoded from z = mu_prior (objectives/distillation.py).
+`walk_prompts` is the share of locomotion episodes the tracking task conditions by a walking prompt
+fitted to the clip, the shape of the tasks' hand-made J.C. prompts (envs/tasks/tracking.py): set on
+the env's task at the start of the run.
 Normalisers move between iterations only, as in training/ppo.py.
 Resumable: the student (a BFM checkpoint), the optimiser state and the env's (the tracking
 curriculum) are written atomically every few minutes and at the end.
@@ -68,6 +71,7 @@ class DistillConfig:
     kl_free_nats: float = 0.0
     prior_weight: float = 0.0  # weight of the MSE of the prior latent's action (objectives/distillation.py)
     jc_pattern: float = 0.0  # the share of episodes conditioned as the tasks' J.C. priors do (training/masking.py)
+    walk_prompts: float = 0.0  # the share of locomotion episodes prompted as Direction's J.C. prior (tracking.py)
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
@@ -85,8 +89,9 @@ class DistillConfig:
             raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
         if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
             raise ValueError(f"prior_weight must be a finite number >= 0, got {self.prior_weight}")
-        if not 0.0 <= self.jc_pattern <= 1.0:
-            raise ValueError(f"jc_pattern must be a probability in [0, 1], got {self.jc_pattern}")
+        for name in ("jc_pattern", "walk_prompts"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
 
     def expert_share(self, frames: int) -> float:
         """Probability that an env executes the expert's action at this point of training."""
@@ -191,6 +196,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     generator = torch.Generator().manual_seed(seed + frames)
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator, jc_pattern=config.jc_pattern)
+    env.base_env.task.walk_prompts = config.walk_prompts  # drawn from the next reset on
     loss_fn = DistillationLoss(student)
     expert.eval()
     student.eval()

@@ -21,6 +21,7 @@ from tensordict import TensorDictBase
 
 from tasktokens import keys
 from tasktokens.envs import MotionLibrary, make_env
+from tasktokens.envs.motion import is_locomotion
 from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, NUM_TARGETS, TEXT, TEXT_MASK
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.modules.bfm import bfm_inputs
@@ -29,7 +30,6 @@ from tasktokens.training.distill import student_mean, unmasked_future
 from tasktokens.training.masking import show_targets
 
 SUCCESS_DRIFT = 0.5
-LOCOMOTION = ("walk", "turn", "run", "jog", "stand")  # name prefixes of the locomotion clips
 MAX_STEPS = 300
 
 
@@ -123,12 +123,11 @@ def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_s
 
 
 def summary(results: list[dict]) -> dict:
-    """Success rates overall and on the locomotion clips (LOCOMOTION: walks, turns, runs, jogs,
-    stands and the synthetic clips made of them)."""
+    """Success rates overall and on the locomotion clips (envs.motion.is_locomotion)."""
     def rate(rows):
         return float(np.mean([r["success"] for r in rows])) if rows else float("nan")
 
-    locomotion = [r for r in results if r["clip"].split("_mirror")[0].startswith(LOCOMOTION)]
+    locomotion = [r for r in results if is_locomotion(r["clip"])]
     good = [r["mean_error_cm"] for r in results if r["success"]]
     return {"success": rate(results), "locomotion_success": rate(locomotion),
             "mean_error_cm_where_success": float(np.mean(good)) if good else float("nan")}

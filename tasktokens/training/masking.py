@@ -21,6 +21,8 @@ among the near ones, showing the pelvis (translation and rotation) and the root 
 far token the pelvis translation. Random masks almost never leave exactly that (the t+10 token alone
 needs nine steps of time gap in a row), and on motion set v2 a student distilled without it tracks
 8% of the clips from the pelvis alone against 46% from sparse prompts (`pretraining/distill_v3`).
+Episodes that the tracking task conditions by a fitted walking prompt (its WALK_PROMPT flag,
+`envs/tasks/tracking.py`) get the same slots: the prompt is made for them.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from tensordict import TensorDictBase
 
 from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK, feature_mask
 from tasktokens.envs.tasks.direction import jc_slots
+from tasktokens.envs.tasks.tracking import WALK_PROMPT
 
 FEW_ENTRIES = (3, 0.1)  # (at most this many entries, with this probability) when a mask is redrawn
 GAP_STEPS = 11  # the longest time gap, in steps
@@ -113,8 +116,10 @@ class TargetMasker:
         self.start_episodes(start)
         near = self.window & ~self.near_off[:, None, None, None]
         slots = torch.cat((near, self.far.unsqueeze(1)), dim=1)
-        if self.jc.any():
-            slots[self.jc] = jc_slots()
+        walk_prompt = td.get(WALK_PROMPT, None)
+        jc = self.jc if walk_prompt is None else self.jc | walk_prompt.reshape(-1)
+        if jc.any():
+            slots[jc] = jc_slots()
         show_targets(td, slots, slots.flatten(2).any(-1))
         text = self.text_on.unsqueeze(1) & td.get(TEXT_MASK)
         td.set(TEXT_MASK, text)

@@ -6,7 +6,9 @@ from tasktokens import keys
 from tasktokens.checkpoints import env_state_dict, load_env_state_dict
 from tasktokens.envs import HumanoidEnv, MotionLibrary, make_env
 from tasktokens.envs.tasks import TrackingTask
-from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION
+from tasktokens.envs.motion import default_motion_dir
+from tasktokens.envs.priors import NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS
+from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION, STILL_SPEED, WALK_FIT_SECONDS, WALK_PROMPT
 
 
 def _env(motion, n=3):
@@ -125,3 +127,31 @@ def test_the_curriculum_travels_in_the_env_state_dict(motion):
         load_env_state_dict(direction, state, "saved.pt")
     with pytest.raises(ValueError, match="direction task keeps no state"):
         direction.base_env.task.load_state_dict(state["base_env"]["_extra_state"]["task"])
+
+
+def test_walk_prompts_condition_locomotion_episodes_as_directions_jc_prior():
+    motion = MotionLibrary(["walk", "stand_then_still", "kick"], path=default_motion_dir().with_name("motions_v2"))
+    task = TrackingTask(walk_prompts=1.0)
+    task.schedule = (np.arange(motion.num_clips), np.full(motion.num_clips, 0.5))
+    td = make_env(task, motion.num_clips, seed=0, priors="jc", motion=motion).reset()
+    locomotion = np.array([not name.startswith("kick") for name in motion.names])
+    assert (td[WALK_PROMPT].reshape(-1).numpy() == locomotion).all()
+    direction = make_env("direction", 1, seed=0, priors="jc").reset()
+    for key in (TARGET_SLOTS, TARGET_MASK):
+        assert torch.equal(td[key][locomotion], direction[key].expand(int(locomotion.sum()), *direction[key].shape[1:]))
+    assert td[TARGET_MASK][~locomotion].all()  # the kick keeps its own future, every token shown
+    start, ahead = (motion.body_frames(np.arange(motion.num_clips), np.full(motion.num_clips, t))["pos"][:, 0, :2]
+                    for t in (0.5, 0.5 + WALK_FIT_SECONDS))
+    speed = np.linalg.norm(ahead - start, axis=-1) / WALK_FIT_SECONDS
+    root_velocity = td[TARGETS][:, NEAR_STEPS - 1, 108:111].norm(dim=-1).numpy()  # the t+10 root entry
+    walk, stand = (np.array([name.startswith(prefix) for name in motion.names]) for prefix in ("walk", "stand"))
+    assert (speed[walk] > 0.5).all() and (speed[stand] < STILL_SPEED).all()  # the clips are what the test needs
+    np.testing.assert_allclose(root_velocity[walk], speed[walk], rtol=1e-5)
+    assert (root_velocity[stand] == 0).all()  # prompted to stand still
+
+
+def test_walk_prompts_are_off_by_default_and_a_probability():
+    env = make_env("tracking", 4, seed=0, priors="jc")
+    assert not env.reset()[WALK_PROMPT].any()
+    with pytest.raises(ValueError, match="walk_prompts must be a probability"):
+        TrackingTask(walk_prompts=1.5)

@@ -221,16 +221,16 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
     main(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), "--clips", "walk", *flags, "--seed", "1",
           "--init", str(tmp_path / "student" / "student.pt")])
     main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1",
-          "--jc-pattern", "0.5", "--prior-action-weight", "0.5"])
+          "--jc-pattern", "0.5", "--prior-action-weight", "0.5", "--walk-prompts", "0.25"])
     config = json.loads((tmp_path / "cold" / "distill_config.json").read_text())
-    assert config["jc_pattern"] == 0.5 and config["prior_weight"] == 0.5
+    assert config["jc_pattern"] == 0.5 and config["prior_weight"] == 0.5 and config["walk_prompts"] == 0.25
     assert (tmp_path / "cold" / "distill" / "scalars" / "prior_mse.csv").exists()
     gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
                           zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
     assert gap("warm") < 0.01 < gap("cold")  # four Adam steps from the init, not a new seed's weights
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), "--clips", "moonwalk", *flags],
               "unknown clips.*moonwalk")
-    cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, "--jc-pattern", "1.5"],
-              "expected a probability")
+    for flag in ("--jc-pattern", "--walk-prompts"):
+        cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, flag, "1.5"], "expected a probability")
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
                "--specialist", f"run={expert / 'checkpoint.pt'}"], "--specialist takes clips of")

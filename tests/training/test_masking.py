@@ -2,6 +2,8 @@ import torch
 
 from tasktokens.envs import make_env
 from tasktokens.envs.priors import ENTRIES, NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT_MASK
+from tasktokens.envs.tasks import TrackingTask
+from tasktokens.envs.tasks.tracking import WALK_PROMPT
 from tasktokens.training.masking import TargetMasker
 
 
@@ -99,3 +101,15 @@ def test_jc_pattern_episodes_are_conditioned_as_directions_jc_prior(motion):
         assert torch.equal(out[key][jc], expected)
     assert not (out[TARGET_MASK][~jc] == direction[TARGET_MASK]).all(-1).all()  # the others: random masks
     assert not TargetMasker(n, torch.Generator().manual_seed(0)).jc.any()  # off by default
+
+
+def test_walk_prompt_episodes_keep_directions_jc_slots(motion):
+    n = 8
+    task = TrackingTask(walk_prompts=1.0)
+    td = make_env(task, n, seed=0, priors="jc+text", motion=motion).reset()
+    flagged = td[WALK_PROMPT].reshape(-1)
+    assert flagged.any() and not flagged.all()  # locomotion and other clips both drawn
+    masker = TargetMasker(n, torch.Generator().manual_seed(0))  # no J.C. pattern of its own
+    out = _steps(masker, td, 3)
+    assert torch.equal(out[TARGET_SLOTS][flagged], td[TARGET_SLOTS][flagged])  # the prompt's slots, unmasked
+    assert not torch.equal(out[TARGET_SLOTS][~flagged], td[TARGET_SLOTS][~flagged])

@@ -11,30 +11,42 @@ Reward, DeepMimic-style: 0.5 exp(-100 mean |dp|^2) + 0.3 exp(-2 mean angle^2) + 
 |dv|^2) + 0.1 exp(-0.1 mean |dw|^2) + 0.2 exp(-100 dz_root^2), over the 15 bodies. An episode
 terminates when a body drifts more than 0.25 m from its reference, and is truncated when the clip
 ends. Success (one window per episode): the episode reached its clip's end or the time limit.
+
+Walk prompts (`walk_prompts`, set by distillation): that share of the episodes on locomotion clips
+is conditioned by Direction's hand-made J.C. prompt (`walking_frames`, the same slots) fitted to the
+clip, instead of by the clip's own future, so that the BFM learns what the tasks' prompts ask: the
+direction and speed of the reference root's displacement over the next second, facing where it goes
+(below STILL_SPEED: stand, facing the clip's heading then). The episode's flag is WALK_PROMPT, which
+distillation's masker keeps unmasked.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Composite, Unbounded
 
 from tasktokens import keys
-from tasktokens.envs.motion import MotionLibrary
+from tasktokens.envs.motion import MotionLibrary, is_locomotion
 from tasktokens.envs.priors import (
     CONDITIONABLE_BODIES,
     NEAR_STEPS,
+    PELVIS,
+    PELVIS_WALK_HEIGHT,
     Prior,
     PriorState,
     TargetFrames,
     as_float64,
     default_times,
+    walking_frames,
 )
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
+from tasktokens.envs.tasks.direction import jc_slots
 
 REF_ACTION = (keys.TASK, "ref_action")  # the PD-tracking action of the next reference frame (reference_action)
 CLIP = (keys.TASK, "clip")  # the index of the clip each env's episode tracks (MotionLibrary.names)
+WALK_PROMPT = (keys.TASK, "walk_prompt")  # the episode is conditioned by a fitted walking prompt (module doc)
 
 FUTURE_STEPS = (1, 3, 10)
 REFERENCE_OFFSETS = (0, *FUTURE_STEPS)  # steps ahead at which each step reads the reference
@@ -42,6 +54,8 @@ DRIFT = 0.25
 WEIGHTS = {"pos": (0.5, 100.0), "rot": (0.3, 2.0), "lin_vel": (0.1, 0.5), "ang_vel": (0.1, 0.1), "height": (0.2, 100.0)}
 FAILURE_FLOOR = 0.05  # every clip keeps some probability
 FAILURE_DECAY = 0.99  # per finished episode of that clip
+WALK_FIT_SECONDS = 1.0  # a walk prompt's speed and direction: the root's displacement over this long
+STILL_SPEED = 0.2  # m/s: a slower displacement is prompted as standing still (Direction's speed 0)
 
 
 def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -60,6 +74,8 @@ class TrackingTask(Task):
         drift: a body farther than this from its reference ends the episode (m).
         velocity_feedforward: the reference action leads the pose by (kv/kp) qdot_ref (see
             reference_action); False gives the plain pose target, for comparison.
+        walk_prompts: the share of locomotion episodes conditioned by a fitted walking prompt
+            (module doc); distillation sets it.
     Set `schedule = (clips, start_times)`, one per env, to start every episode of env i on
     clip clips[i] at start_times[i] (evaluation) instead of drawing them.
     """
@@ -67,9 +83,12 @@ class TrackingTask(Task):
     name = "tracking"
 
     def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT,
-                 velocity_feedforward: bool = True) -> None:
+                 velocity_feedforward: bool = True, walk_prompts: float = 0.0) -> None:
         if not drift > 0:
             raise ValueError(f"drift must be > 0 m, got {drift}")
+        if not 0.0 <= walk_prompts <= 1.0:
+            raise ValueError(f"walk_prompts must be a probability in [0, 1], got {walk_prompts}")
+        self.walk_prompts = walk_prompts
         self.motion = motion
         self.drift = drift
         self.velocity_feedforward = velocity_feedforward
@@ -98,11 +117,14 @@ class TrackingTask(Task):
         self._velocity_lead = bias[:, 2] / bias[:, 1] if self.velocity_feedforward else np.zeros(env.model.nu)
         self.label = np.zeros(n, dtype=np.int64)  # which of its clip's descriptions each env shows
         self._actuated = env.actuated_qpos()
+        self.walk_prompt = np.zeros(n, dtype=bool)
+        self._locomotion = np.array([is_locomotion(name) for name in self.motion.names])
 
     def observation_spec(self) -> Composite:
         spec = task_spec(self.num_envs, len(FUTURE_STEPS) * self.env.sim.num_bodies * 9)
         spec[REF_ACTION] = Unbounded((self.num_envs, self.env.model.nu))
         spec[CLIP] = Bounded(0, self.motion.num_clips - 1, (self.num_envs, 1), dtype=torch.int64)
+        spec[WALK_PROMPT] = Binary(n=1, shape=(self.num_envs, 1), dtype=torch.bool)
         return spec
 
     def state_dict(self) -> dict:
@@ -139,6 +161,8 @@ class TrackingTask(Task):
         self.error[env_ids] = 0.0
         self.drifted[env_ids] = False
         self.clip_over[env_ids] = False
+        if self.walk_prompts:  # drawn only when asked, so that the default draws what it always drew
+            self.walk_prompt[env_ids] = self._locomotion[self.clip[env_ids]] & (self.rand(len(env_ids)) < self.walk_prompts)
 
     def label_embeddings(self) -> torch.Tensor:
         """(N, 384): the embedding of the description each env's episode shows of its clip."""
@@ -240,7 +264,27 @@ class TrackingTask(Task):
         frames.root_yaw[:] = as_float64(np.arctan2(ref["rot"][:, :, 0, 1, 0], ref["rot"][:, :, 0, 0, 0]))
         frames.slots[:] = True
         frames.visible[:] = True
+        if self.walk_prompt.any():
+            frames = self._with_walk_prompts(frames, ctx, now)
         return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=self.label_embeddings())
+
+    def _with_walk_prompts(self, frames: TargetFrames, ctx: PriorState, now: np.ndarray) -> TargetFrames:
+        """`frames` with the walk-prompt envs' replaced by Direction's prompt fitted to their clip."""
+        ref = self.references_at(np.stack((now, now + WALK_FIT_SECONDS)))
+        root, yaw = ref["pos"][:, :, 0, :2], np.arctan2(ref["rot"][1, :, 0, 1, 0], ref["rot"][1, :, 0, 0, 0])
+        shift = root[1] - root[0]
+        speed = np.linalg.norm(shift, axis=-1) / WALK_FIT_SECONDS
+        still = speed < STILL_SPEED
+        travel = np.where(still, yaw, np.arctan2(shift[:, 1], shift[:, 0]))
+        direction = np.stack((np.cos(travel), np.sin(travel)), -1)
+        walk = walking_frames(ctx, as_float64(direction), as_float64(np.where(still, 0.0, speed)), as_float64(travel),
+                              self.dt, {PELVIS: PELVIS_WALK_HEIGHT})
+        walk.slots[:] = jc_slots()
+        walk.visible[:] = walk.slots.flatten(2).any(-1)
+        flagged = torch.from_numpy(self.walk_prompt)
+        for name in ("pos", "rot", "root_vel", "root_yaw", "slots", "visible", "time"):
+            getattr(frames, name)[flagged] = getattr(walk, name)[flagged]
+        return frames
 
     def observe(self, ctx: StepContext) -> dict:
         b = ctx.bodies
@@ -257,4 +301,5 @@ class TrackingTask(Task):
             keys.TASK_ERROR: self.error.astype(np.float32)[:, None],
             REF_ACTION: self.reference_action().astype(np.float32),
             CLIP: self.clip[:, None].copy(),
+            WALK_PROMPT: self.walk_prompt[:, None].copy(),
         }
