@@ -153,5 +153,9 @@ def test_walk_prompts_condition_locomotion_episodes_as_directions_jc_prior():
 def test_walk_prompts_are_off_by_default_and_a_probability():
     env = make_env("tracking", 4, seed=0, priors="jc")
     assert not env.reset()[WALK_PROMPT].any()
+    env.base_env.task.walk_prompts = 1.0
+    assert env.reset()[WALK_PROMPT].any()
+    env.base_env.task.walk_prompts = 0.0  # a share set back to 0 clears the flags at the next reset
+    assert not env.reset()[WALK_PROMPT].any()
     with pytest.raises(ValueError, match="walk_prompts must be a probability"):
         TrackingTask(walk_prompts=1.5)

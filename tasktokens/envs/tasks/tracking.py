@@ -161,6 +161,7 @@ class TrackingTask(Task):
         self.error[env_ids] = 0.0
         self.drifted[env_ids] = False
         self.clip_over[env_ids] = False
+        self.walk_prompt[env_ids] = False
         if self.walk_prompts:  # drawn only when asked, so that the default draws what it always drew
             self.walk_prompt[env_ids] = self._locomotion[self.clip[env_ids]] & (self.rand(len(env_ids)) < self.walk_prompts)
 
