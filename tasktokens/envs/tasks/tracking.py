@@ -28,6 +28,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary, is_locomotion
+from tasktokens.envs.observations import heading
 from tasktokens.envs.priors import (
     CONDITIONABLE_BODIES,
     NEAR_STEPS,
@@ -271,12 +272,11 @@ class TrackingTask(Task):
 
     def _with_walk_prompts(self, frames: TargetFrames, ctx: PriorState, now: np.ndarray) -> TargetFrames:
         """`frames` with the walk-prompt envs' replaced by Direction's prompt fitted to their clip."""
-        ref = self.references_at(np.stack((now, now + WALK_FIT_SECONDS)))
-        root, yaw = ref["pos"][:, :, 0, :2], np.arctan2(ref["rot"][1, :, 0, 1, 0], ref["rot"][1, :, 0, 0, 0])
-        shift = root[1] - root[0]
+        ahead = {name: value[0] for name, value in self.references_at((now + WALK_FIT_SECONDS)[None]).items()}
+        shift = ahead["pos"][:, 0, :2] - self._reference(0)["pos"][:, 0, :2]  # from the step's cached reference
         speed = np.linalg.norm(shift, axis=-1) / WALK_FIT_SECONDS
         still = speed < STILL_SPEED
-        travel = np.where(still, yaw, np.arctan2(shift[:, 1], shift[:, 0]))
+        travel = np.where(still, heading(ahead["rot"]), np.arctan2(shift[:, 1], shift[:, 0]))
         direction = np.stack((np.cos(travel), np.sin(travel)), -1)
         walk = walking_frames(ctx, as_float64(direction), as_float64(np.where(still, 0.0, speed)), as_float64(travel),
                               self.dt, {PELVIS: PELVIS_WALK_HEIGHT})
