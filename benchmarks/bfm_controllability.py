@@ -26,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-from tasktokens.bench import write_results
+from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
 from tasktokens.cli import POSITIVE
 from tasktokens.envs.motion import MotionLibrary
 from tasktokens.modules.bfm import content_hash, load_bfm
@@ -115,8 +115,7 @@ def table(names: list[str], per_bfm: list[list[tuple]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bfm", action="append", default=None,
-                        help="BFM checkpoint, repeatable ('shipped' or none given: the shipped one)")
+    add_bfm_flag(parser)
     parser.add_argument("--quick", action="store_true", help="32 envs, stand starts only, 90 tracking steps")
     parser.add_argument("--envs", type=POSITIVE, default=None, help="envs per rollout (default 64; --quick 32)")
     parser.add_argument("--survival-envs", type=POSITIVE, default=None, help="envs of the noise rows (default 96; --quick 32)")
@@ -132,11 +131,11 @@ def main() -> None:
     args.starts = ("stand",) if args.quick else ctl.STARTS
     args.tracking_steps = args.tracking_steps or (90 if args.quick else ev.MAX_STEPS)
     start = time.perf_counter()
-    names = args.bfm or ["shipped"]
+    names = bfm_names(args)
     motion = MotionLibrary(path=ctl.motion_v2_dir())
     per_bfm, labels = [], []
     for name in names:
-        bfm = load_bfm(None if name == "shipped" else name)
+        bfm = load_bfm(bfm_path(name))
         per_bfm.append(rows_for(bfm, args, motion))
         labels.append(f"{name} ({content_hash(bfm)[:8]})")
         print(f"{labels[-1]} done after {time.perf_counter() - start:.0f} s", flush=True)

@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from tasktokens.bench import write_results
+from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
 from tasktokens.envs import priors
 from tasktokens.modules.bfm import content_hash, load_bfm
 from tasktokens.training.controllability import survival
@@ -31,8 +31,7 @@ NOISE = (None, -5.0, -4.0, -3.5, -2.9)  # log-std of the action noise; None: the
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bfm", action="append", default=None,
-                        help="BFM checkpoint, repeatable ('shipped' or none given: the shipped one)")
+    add_bfm_flag(parser)
     parser.add_argument("--envs", type=int, default=96)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--threads", type=int, default=0)
@@ -41,8 +40,8 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
-    names = args.bfm or ["shipped"]
-    bfms = [load_bfm(None if name == "shipped" else name) for name in names]
+    names = bfm_names(args)
+    bfms = [load_bfm(bfm_path(name)) for name in names]
     rates = (priors.TURN_RATE, 100.0)
     columns = [(name, bfm, rate) for name, bfm in zip(names, bfms) for rate in rates]
     heads = [f"turn rate {rate:g} rad/s" + (f", {name}" if len(bfms) > 1 else "") for name, _, rate in columns]

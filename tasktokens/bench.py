@@ -197,6 +197,25 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+SHIPPED = "shipped"  # the name by which the BFM benchmarks' --bfm asks for the shipped BFM
+
+
+def add_bfm_flag(parser) -> None:
+    """`--bfm`, repeatable: the BFMs a benchmark measures side by side in one run."""
+    parser.add_argument("--bfm", action="append", default=None,
+                        help=f"BFM checkpoint, repeatable ('{SHIPPED}' or none given: the shipped one)")
+
+
+def bfm_names(args) -> list[str]:
+    """The --bfm names given, or the shipped BFM's alone."""
+    return args.bfm or [SHIPPED]
+
+
+def bfm_path(name: str) -> str | None:
+    """The checkpoint path of a --bfm name (None: the shipped BFM, as load_bfm reads it)."""
+    return None if name == SHIPPED else name
+
+
 def machine() -> str:
     return f"{os.cpu_count()} cores, torch {torch.__version__}, mujoco {mujoco.__version__}, {torch.get_num_threads()} torch threads"
 

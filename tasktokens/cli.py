@@ -172,7 +172,8 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
                            kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern, walk_prompts=args.walk_prompts,
-                           prior_weight=args.prior_action_weight)
+                           prior_weight=args.prior_action_weight, leash=args.leash, resync=args.resync,
+                           **({} if args.drift is None else {"drift": args.drift}))
     result = distill(env, expert, student, config, args.run_dir, resume=resume)
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
@@ -270,6 +271,14 @@ def _probability(text: str) -> float:
     value = _non_negative_float(text)
     if value > 1:
         raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    """argparse type of a finite number > 0."""
+    value = _non_negative_float(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
     return value
 
 
@@ -671,6 +680,15 @@ def _add_pretrain_distill_parser(sub) -> None:
     p.add_argument("--walk-prompts", type=_probability, default=0.0, metavar="P",
                    help="the share of locomotion episodes conditioned by Direction's hand-made walking prompt "
                         "fitted to the clip (its speed and direction over the next second) instead of its own future")
+    p.add_argument("--leash", type=_positive_float, default=None, metavar="M",
+                   help="drag the reference after a rollout whose pelvis lags it by more than M metres horizontally, "
+                        "so that drifting rollouts go on (default: they end on the drift rule)")
+    p.add_argument("--drift", type=_positive_float, default=None, metavar="M",
+                   help="end an episode when a body is farther than M metres from its reference (default 0.25, "
+                        "stage 1's rule)")
+    p.add_argument("--resync", action="store_true",
+                   help="a rollout that drifts goes on from the library frame nearest its pose, turned and shifted onto "
+                        "it, instead of ending (it still ends on a fall or when no frame is that near)")
     p.add_argument("--motion", default=None, help="motion set folder (default: the shipped core set)")
     p.add_argument("--clips", nargs="+", default=None,
                    help="distill on these clips (and their mirrors) only: those the labellers track")

@@ -93,6 +93,12 @@ def _recipes() -> list[Recipe]:
         **{f"arc{r}": dict(curvature=((start, 0.0), (start + 1.0, 1.0 / r)),
                            labels=("a person walks in a curve to the left", "a person walks and turns left"))
            for r in (2, 4, 8)},
+        # Speeding up while bending into an arc: Direction asks both at once from the walk (a new goal
+        # turns and is faster), and without clips that do it a BFM that follows its prompt falls there
+        # (`benchmarks/jc_falls.py`: turned 2 rad at twice its speed).
+        **{f"faster_arc{r}": dict(rate=((start, 1.0), (start + 1.5, 1.5)), curvature=((start, 0.0), (start + 1.0, 1.0 / r)),
+                                  labels=("a person speeds up while walking", "a person walks in a curve to the left"))
+           for r in (2, 4)},
     }
     for future, spec in branch.items():
         labels = spec.pop("labels")

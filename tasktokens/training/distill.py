@@ -47,6 +47,7 @@ from tasktokens.training.loggers import drop_rows_after
 from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
                                     save_at_exit)
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
+from tasktokens.envs.tasks.tracking import DRIFT
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
 from tasktokens.training.masking import TargetMasker
@@ -72,6 +73,9 @@ class DistillConfig:
     prior_weight: float = 0.0  # weight of the MSE of the prior latent's action (objectives/distillation.py)
     jc_pattern: float = 0.0  # the share of episodes conditioned as the tasks' J.C. priors do (training/masking.py)
     walk_prompts: float = 0.0  # the share of locomotion episodes prompted as Direction's J.C. prior (tracking.py)
+    leash: float | None = None  # m: the reference is dragged after a rollout that drifts farther (tracking.py)
+    drift: float = DRIFT  # m: a body farther than this from its reference ends the episode (tracking.py)
+    resync: bool = False  # a drifted episode goes on from the library frame nearest its pose (tracking.py)
     grad_clip: float = 1.0
     checkpoint_minutes: float = 3.0
     seed: int = 0
@@ -89,6 +93,10 @@ class DistillConfig:
             raise ValueError(f"kl_free_nats must be a finite number >= 0, got {self.kl_free_nats}")
         if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
             raise ValueError(f"prior_weight must be a finite number >= 0, got {self.prior_weight}")
+        if not (math.isfinite(self.drift) and self.drift > 0):
+            raise ValueError(f"drift must be a finite number > 0 (m), got {self.drift}")
+        if self.leash is not None and not (math.isfinite(self.leash) and self.leash > 0):
+            raise ValueError(f"leash must be a finite number > 0 (m) or None, got {self.leash}")
         for name in ("jc_pattern", "walk_prompts"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
@@ -196,7 +204,9 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     generator = torch.Generator().manual_seed(seed + frames)
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator, jc_pattern=config.jc_pattern)
-    env.base_env.task.walk_prompts = config.walk_prompts  # drawn from the next reset on
+    task = env.base_env.task
+    task.walk_prompts = config.walk_prompts  # drawn from the next reset on
+    task.leash, task.drift, task.resync = config.leash, config.drift, config.resync
     loss_fn = DistillationLoss(student)
     expert.eval()
     student.eval()
@@ -223,6 +233,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
             while frames < config.total_frames:
                 records = []
                 share, noise_std = config.expert_share(frames), config.noise_std(frames)
+                resyncs = task.resyncs.sum()
                 for group in optimizer.param_groups:
                     group["lr"] = config.lr_at(frames)
                 for _ in range(config.steps_per_iteration):
@@ -252,7 +263,8 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 _refresh_normalizers(student, gather_batch(batch))
                 frames += len(batch) * ranks
                 stats = {**{k: losses[k].item() for k in losses if k != "loss"}, "beta": beta, "expert_share": share,
-                         "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std}
+                         "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std,
+                         **({"resyncs": float(task.resyncs.sum() - resyncs) / len(batch)} if config.resync else {})}
                 for name, value in stats.items() if leader else ():
                     logger.log_scalar(name, value, step=frames)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)

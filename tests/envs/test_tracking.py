@@ -8,6 +8,9 @@ from tasktokens.envs import HumanoidEnv, MotionLibrary, make_env
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.envs.motion import default_motion_dir
 from tasktokens.envs.priors import NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGETS
+from tasktokens.envs.observations import heading
+from tasktokens.envs.rotations import quat_from_yaw, quat_mul
+from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION, STILL_SPEED, WALK_FIT_SECONDS, WALK_PROMPT
 
 
@@ -46,6 +49,75 @@ def test_drifting_a_body_terminates(motion):
     env.task.after_step(ctx)
     env.task.reward(ctx)
     assert env.task.terminated(ctx).tolist() == [False, True, False]
+
+
+def test_the_leash_drags_the_reference_after_a_body_that_drifts_as_a_whole(motion):
+    env = _env(motion)
+    task = env.task
+    task.leash = 0.1
+    qpos, qvel = _put_on_reference(env)
+    qpos[1, 0] += DRIFT + 0.05  # as the drift test: without the leash this ends the episode
+    env.set_state(np.arange(3), qpos, qvel)
+    ctx = env._context(np.zeros((3, 28)))
+    task.after_step(ctx)
+    assert not task.terminated(ctx).any()
+    np.testing.assert_allclose(task.anchor[1], [DRIFT + 0.05 - 0.1, 0.0], atol=5e-3)
+    assert not task.anchor[[0, 2]].any()
+    ref = task._reference(0)["pos"]
+    assert abs(np.linalg.norm(ctx.bodies.pos[1, 0, :2] - ref[1, 0, :2]) - 0.1) < 1e-9
+    now = task.start_time + env.episode_step * task.dt
+    np.testing.assert_allclose(task.references_at(now[None])["pos"][0], ref)  # the priors read the same shift
+    task.reset(np.array([1]), ctx)
+    assert not task.anchor.any()
+    with pytest.raises(ValueError, match="leash must be > 0 m"):
+        TrackingTask(leash=0.0)
+
+
+def _turned_and_shifted(qpos, qvel, env_id, yaw, shift):
+    """The state of `env_id` turned by `yaw` about the world's vertical axis and shifted on the ground."""
+    qpos, qvel = qpos.copy(), qvel.copy()
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.array([[c, -s], [s, c]])
+    qpos[env_id, :2] = turn @ qpos[env_id, :2] + shift
+    qpos[env_id, 3:7] = quat_mul(quat_from_yaw(torch.tensor(yaw)), torch.from_numpy(qpos[env_id, 3:7])).numpy()
+    qvel[env_id, :2] = turn @ qvel[env_id, :2]  # the free joint's linear velocity is world-frame
+    return qpos, qvel
+
+
+def test_resync_puts_a_drifted_body_on_the_library_frame_that_matches_its_pose(motion):
+    env = _env(motion)
+    task = env.task
+    task.resync = True
+    task.start_time[:] = np.round(task.start_time / task.dt) * task.dt  # on the index's frames
+    qpos, qvel = _put_on_reference(env)
+    qpos, qvel = _turned_and_shifted(qpos, qvel, 1, 1.0, np.array([2.0, -1.0]))  # the same pose, far off
+    env.set_state(np.arange(3), qpos, qvel)
+    ctx = env._context(np.zeros((3, 28)))
+    task.after_step(ctx)
+    assert not task.terminated(ctx).any()
+    assert task.resyncs.tolist() == [0, 1, 0] and not task.turn[[0, 2]].any()
+    assert task.error[1] < 2e-3  # the pose's own frame, turned and shifted onto it
+    ref = task._reference(0)
+    assert abs(wrap_angle(heading(ref["rot"])[1] - ctx.heading[1])) < 1e-6
+    np.testing.assert_allclose(ref["pos"][1, 0, :2], ctx.bodies.pos[1, 0, :2], atol=1e-9)
+    for key in ("lin_vel", "ang_vel"):  # the reference's velocities were turned with it
+        np.testing.assert_allclose(ref[key][1], getattr(ctx.bodies, key)[1], atol=0.05)
+    now = task.start_time + env.episode_step * task.dt
+    np.testing.assert_allclose(task.references_at(now[None])["rot"][0], ref["rot"])  # the priors read the same turn
+    task.reset(np.array([1]), ctx)
+    assert task.resyncs[1] == 1 and task.turn[1] == 0.0 and not task.anchor[1].any()
+
+
+def test_resync_still_ends_an_episode_that_no_frame_matches(motion):
+    env = _env(motion)
+    task = env.task
+    task.resync = True
+    qpos, qvel = _put_on_reference(env)
+    qpos[1, 7:] += 0.8  # every hinge bent far: no clip holds the pose
+    env.set_state(np.arange(3), qpos, qvel)
+    ctx = env._context(np.zeros((3, 28)))
+    task.after_step(ctx)
+    assert task.terminated(ctx).tolist() == [False, True, False] and task.resyncs[1] == 1
 
 
 def test_goal_is_the_relative_future_reference(motion):

@@ -63,6 +63,9 @@ def test_rollout_action_mixes_the_expert_in_then_adds_the_rollout_noise():
     assert rollout_action(student + 0.99, label, DistillConfig(rollout_log_std=0.0), 10**9, generator).max() == 1.0
     with pytest.raises(ValueError, match="rollout_log_std"):
         DistillConfig(rollout_log_std=float("nan"))
+    for bad in ({"leash": 0.0}, {"leash": float("inf")}, {"drift": -1.0}):
+        with pytest.raises(ValueError, match=f"{next(iter(bad))} must be a finite number > 0"):
+            DistillConfig(**bad)
 
 
 def test_lr_is_constant_then_falls_linearly_to_zero_at_the_end():
@@ -221,9 +224,11 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
     main(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), "--clips", "walk", *flags, "--seed", "1",
           "--init", str(tmp_path / "student" / "student.pt")])
     main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1",
-          "--jc-pattern", "0.5", "--prior-action-weight", "0.5", "--walk-prompts", "0.25"])
+          "--jc-pattern", "0.5", "--prior-action-weight", "0.5", "--walk-prompts", "0.25", "--leash", "0.1", "--drift", "1",
+          "--resync"])
     config = json.loads((tmp_path / "cold" / "distill_config.json").read_text())
     assert config["jc_pattern"] == 0.5 and config["prior_weight"] == 0.5 and config["walk_prompts"] == 0.25
+    assert config["leash"] == 0.1 and config["drift"] == 1.0 and config["resync"] is True
     assert (tmp_path / "cold" / "distill" / "scalars" / "prior_mse.csv").exists()
     gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
                           zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
@@ -232,5 +237,7 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
               "unknown clips.*moonwalk")
     for flag in ("--jc-pattern", "--walk-prompts"):
         cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, flag, "1.5"], "expected a probability")
+    for flag in ("--leash", "--drift"):
+        cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, flag, "0"], "expected a number > 0")
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
                "--specialist", f"run={expert / 'checkpoint.pt'}"], "--specialist takes clips of")

@@ -18,6 +18,20 @@ clip, instead of by the clip's own future, so that the BFM learns what the tasks
 direction and speed of the reference root's displacement over the next second, facing where it goes
 (below STILL_SPEED: stand, facing the clip's heading then). The episode's flag is WALK_PROMPT, which
 distillation's masker keeps unmasked.
+
+The leash (`leash`, set by distillation): the reference is dragged along the ground so that the
+pelvis never lags it horizontally by more than that many metres. A student rollout that drifts as a
+whole goes on instead of ending on the drift rule (without it, distillation's episodes last a median
+0.9 s, so the BFM never meets its own states of later seconds), while the expert that labels it never
+sees a larger offset than the leash.
+
+Resync (`resync`, set by distillation): an episode whose body drifts past `drift` goes on from the
+library frame nearest its pose (`envs/pose_index.py`), the reference turned and shifted onto the
+body, instead of ending; it ends only when even the nearest frame is that far, or on a fall. So the
+student's rollouts last until it leaves the library's poses (twice as long as without it, under the
+paper's noise), and the expert labels each state against a reference it was trained to track from
+there (the leash keeps the clip, and with the drift bound widened past 0.25 m the expert's labels
+degrade). Neither changed the falls of the students distilled with them: `pretraining/distill_v7`.
 """
 
 from __future__ import annotations
@@ -29,6 +43,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary, is_locomotion
 from tasktokens.envs.observations import heading
+from tasktokens.envs.pose_index import PoseIndex
 from tasktokens.envs.priors import (
     CONDITIONABLE_BODIES,
     NEAR_STEPS,
@@ -77,6 +92,10 @@ class TrackingTask(Task):
             reference_action); False gives the plain pose target, for comparison.
         walk_prompts: the share of locomotion episodes conditioned by a fitted walking prompt
             (module doc); distillation sets it.
+        leash: the most the pelvis may lag its reference horizontally before the reference is
+            dragged after it (m; module doc); None: never dragged. Distillation sets it.
+        resync: a drifted episode goes on from the library frame nearest its pose (module doc);
+            distillation sets it. `resyncs` counts them per env since the env was made.
     Set `schedule = (clips, start_times)`, one per env, to start every episode of env i on
     clip clips[i] at start_times[i] (evaluation) instead of drawing them.
     """
@@ -84,9 +103,14 @@ class TrackingTask(Task):
     name = "tracking"
 
     def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT,
-                 velocity_feedforward: bool = True, walk_prompts: float = 0.0) -> None:
+                 velocity_feedforward: bool = True, walk_prompts: float = 0.0, leash: float | None = None,
+                 resync: bool = False) -> None:
         if not drift > 0:
             raise ValueError(f"drift must be > 0 m, got {drift}")
+        if leash is not None and not leash > 0:
+            raise ValueError(f"leash must be > 0 m or None, got {leash}")
+        self.leash = leash
+        self.resync = resync
         if not 0.0 <= walk_prompts <= 1.0:
             raise ValueError(f"walk_prompts must be a probability in [0, 1], got {walk_prompts}")
         self.walk_prompts = walk_prompts
@@ -105,6 +129,10 @@ class TrackingTask(Task):
         self.clip = np.zeros(n, dtype=np.int64)
         self.start_time = np.zeros(n)
         self.lift = np.zeros(n)  # reference-state poses raised clear of the floor; the reference too
+        self.anchor = np.zeros((n, 2))  # the ground shift of each env's reference (leash, resync)
+        self.turn = np.zeros(n)  # the turn (rad) about the vertical of each env's reference (resync)
+        self.resyncs = np.zeros(n, dtype=np.int64)
+        self._pose_index: PoseIndex | None = None
         self.failure = np.full(self.motion.num_clips, 0.5)
         self.error = np.zeros(n)
         self.max_error = np.zeros(n)
@@ -163,6 +191,8 @@ class TrackingTask(Task):
         self.drifted[env_ids] = False
         self.clip_over[env_ids] = False
         self.walk_prompt[env_ids] = False
+        self.anchor[env_ids] = 0.0
+        self.turn[env_ids] = 0.0
         if self.walk_prompts:  # drawn only when asked, so that the default draws what it always drew
             self.walk_prompt[env_ids] = self._locomotion[self.clip[env_ids]] & (self.rand(len(env_ids)) < self.walk_prompts)
 
@@ -186,25 +216,73 @@ class TrackingTask(Task):
         key = (self.env.episode_step.tobytes(), self.clip.tobytes(), self.start_time.tobytes())
         if self._frames_key != key:
             offsets = np.array(REFERENCE_OFFSETS)
-            frames = self.references_at(self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt)
+            frames = self._clip_frames(self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt)
             self._frames = {k: {name: v[i] for name, v in frames.items()} for i, k in enumerate(REFERENCE_OFFSETS)}
             self._frames_key = key
-        return self._frames[steps_ahead]
+        return self._anchored(self._frames[steps_ahead])
 
     def references_at(self, times: np.ndarray) -> dict[str, np.ndarray]:
         """Each env's reference at `times` (K, N) seconds into its clip (held at the clip's end),
-        lifted as its start pose was, as (K, N, ...) arrays from one MotionLibrary lookup."""
+        lifted as its start pose was and shifted by the leash, as (K, N, ...) arrays from one
+        MotionLibrary lookup."""
+        return self._anchored(self._clip_frames(times))
+
+    def _clip_frames(self, times: np.ndarray) -> dict[str, np.ndarray]:
         times = np.minimum(times, self._lengths[self.clip][None])
         k = len(times)
         ref = self.motion.body_frames(np.tile(self.clip, k), times.reshape(-1))
         ref["pos"][..., 2] += np.tile(self.lift, k)[:, None]
         return {name: v.reshape(k, self.num_envs, *v.shape[1:]) for name, v in ref.items()}
 
+    def _anchored(self, ref: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """`ref` (..., N, bodies, ...) turned about the vertical by each env's `turn` and shifted by
+        its `anchor` on the ground (the world origin as the pivot)."""
+        if not (self.anchor.any() or self.turn.any()):
+            return ref
+        out = dict(ref)
+        if self.turn.any():
+            c, s = np.cos(self.turn), np.sin(self.turn)
+            zeros, ones = np.zeros_like(c), np.ones_like(c)
+            rz = np.stack((c, -s, zeros, s, c, zeros, zeros, zeros, ones), -1).reshape(-1, 3, 3)
+            for key in ("pos", "lin_vel", "ang_vel"):
+                out[key] = np.einsum("nij,...nbj->...nbi", rz, ref[key])
+            out["rot"] = np.einsum("nij,...nbjk->...nbik", rz, ref["rot"])
+        else:
+            out["pos"] = ref["pos"].copy()
+        out["pos"][..., :2] += self.anchor[:, None, :]
+        return out
+
+    def _drag_reference(self, pelvis_xy: np.ndarray) -> None:
+        """Move each anchor so that the pelvis is at most `leash` from its reference horizontally."""
+        gap = pelvis_xy - self._reference(0)["pos"][:, 0, :2]
+        distance = np.linalg.norm(gap, axis=-1)
+        over = distance > self.leash
+        self.anchor[over] += gap[over] * (1.0 - self.leash / distance[over])[:, None]
+
+    def _resync_reference(self, env_ids: np.ndarray, b) -> None:
+        """Put these envs' references on the library frame nearest their bodies' pose, now."""
+        if self._pose_index is None:
+            self._pose_index = PoseIndex(self.motion, self.dt, margin=(max(FUTURE_STEPS) + 1) * self.dt)
+        match = self._pose_index.nearest(b.pos[env_ids], b.lin_vel[env_ids], b.rot[env_ids])
+        self.clip[env_ids] = match.clip
+        self.start_time[env_ids] = match.time - self.env.episode_step[env_ids] * self.dt
+        self.turn[env_ids], self.anchor[env_ids] = match.turn, match.shift
+        self.lift[env_ids] = 0.0
+        counts = np.array([len(self.motion.labels[c]) for c in match.clip])
+        self.label[env_ids] = np.minimum(self.label[env_ids], counts - 1)
+        self.walk_prompt[env_ids] &= self._locomotion[match.clip]
+        self.resyncs[env_ids] += 1
+
     # ------------------------------------------------------------ per step
     def after_step(self, ctx: StepContext) -> None:
-        ref = self._reference(0)
         b = ctx.bodies
-        dp = np.linalg.norm(b.pos - ref["pos"], axis=-1)
+        if self.leash is not None:
+            self._drag_reference(b.pos[:, 0, :2])
+        dp = self._body_errors(b)
+        if self.resync and (drifted := np.flatnonzero((dp.max(-1) > self.drift) & ~ctx.fallen)).size:
+            self._resync_reference(drifted, b)
+            dp = self._body_errors(b)
+        ref = self._reference(0)
         self.error = dp.mean(-1)
         self.max_error = dp.max(-1)
         self.drifted = self.max_error > self.drift
@@ -218,6 +296,10 @@ class TrackingTask(Task):
         end = self.start_time + (self.env.episode_step + 1) * self.dt
         self.clip_over = end > self._lengths[self.clip]
         self.step_reward = sum(w * np.exp(-c * terms[k]) for k, (w, c) in WEIGHTS.items())
+
+    def _body_errors(self, b) -> np.ndarray:
+        """(N, bodies) distance of every body from its reference now (m)."""
+        return np.linalg.norm(b.pos - self._reference(0)["pos"], axis=-1)
 
     def reward(self, ctx: StepContext) -> np.ndarray:
         return self.step_reward
