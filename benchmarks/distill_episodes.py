@@ -95,12 +95,12 @@ def main() -> None:
     for drift, leash, resync in RULES:
         cells = []
         for bfm in bfms:
-            length, rule, fall, rate = episode_lengths(bfm, motion, drift, leash, resync, args.envs, args.steps,
-                                                       args.walk_prompts, args.jc_pattern, args.rollout_log_std)
-            cells.append(f"{100 * rule.mean():.0f} / {100 * fall.mean():.0f}% of {len(length)}, {np.median(length):.2f} s"
-                         + (f", {rate:.2f} resyncs/s" if resync else ""))
-        rule = f"drift {drift:g} m, leash {'off' if leash is None else f'{leash:g} m'}" + (", resync" if resync else "")
-        lines.append(f"| {rule} | " + " | ".join(cells) + " |")
+            length, by_rule, by_fall, rate = episode_lengths(bfm, motion, drift, leash, resync, args.envs, args.steps,
+                                                             args.walk_prompts, args.jc_pattern, args.rollout_log_std)
+            cells.append(f"{100 * by_rule.mean():.0f} / {100 * by_fall.mean():.0f}% of {len(length)}, "
+                         f"{np.median(length):.2f} s" + (f", {rate:.2f} resyncs/s" if resync else ""))
+        label = f"drift {drift:g} m, leash {'off' if leash is None else f'{leash:g} m'}" + (", resync" if resync else "")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     print("\n".join(lines))
     if args.results:

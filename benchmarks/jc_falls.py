@@ -47,14 +47,14 @@ def first_segment_falls(bfm_path: str | None, num_envs: int, own_ask: tuple[floa
     actor, *_ = load_eval_policy(None, "direction", bfm_path)
     env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc")
     td = env.reset()
-    task = env.base_env.task
+    task, bodies = env.base_env.task, env.base_env.sim.body_arrays()
     if own_ask is not None:
-        velocity = env.base_env.sim.body_arrays().lin_vel[:, 0, :2]
+        velocity = bodies.lin_vel[:, 0, :2]
         speed = np.linalg.norm(velocity, axis=-1)
         task.set_goal(np.arange(num_envs), wrap_angle(np.arctan2(velocity[:, 1], velocity[:, 0]) + own_ask[0]),
                       np.where(speed < STILL_SPEED, 0.0, speed * own_ask[1]))
     speed = task.speed.copy()
-    turn = np.abs(wrap_angle(task.angle - heading(env.base_env.sim.body_arrays().rot)))
+    turn = np.abs(wrap_angle(task.angle - heading(bodies.rot)))
     fell = np.zeros(num_envs, dtype=bool)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(SEGMENT_STEPS):

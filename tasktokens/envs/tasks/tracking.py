@@ -79,6 +79,14 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     cos = (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
+def _turned(v: np.ndarray, c: np.ndarray, s: np.ndarray, axis: int) -> np.ndarray:
+    """`v` with its x and y components along `axis` turned about the vertical by the angle whose
+    cosine and sine are c and s (broadcast against v without that axis); elementwise, because an
+    einsum with the turn's matrices took four times as long in a resync rollout's profile."""
+    x, y, z = (np.take(v, i, axis) for i in range(3))
+    return np.stack((c * x - s * y, s * x + c * y, z), axis)
+
+
 FAR_TARGET_TIME = (0.5, 2.0)  # s ahead: where pretraining puts the far (in-betweening) target
 
 
@@ -136,7 +144,9 @@ class TrackingTask(Task):
         self.failure = np.full(self.motion.num_clips, 0.5)
         self.error = np.zeros(n)
         self.max_error = np.zeros(n)
-        self._frames_key: tuple | None = None
+        self._frames_key: tuple | None = None  # the step's clip frames, every offset
+        self._clip_cache: dict = {}
+        self._anchor_key: tuple | None = None  # ... and those turned and shifted by the anchors
         self._frames: dict = {}
         self.drifted = np.zeros(n, dtype=bool)
         self.clip_over = np.zeros(n, dtype=bool)
@@ -212,14 +222,20 @@ class TrackingTask(Task):
 
     def _reference(self, steps_ahead: int) -> dict[str, np.ndarray]:
         """The reference `steps_ahead` steps after now (held at the clip's end), from the frames
-        computed once per step (and after resets) for every offset the task uses."""
+        looked up once per step (and after resets) for every offset the task uses, and turned and
+        shifted once per change of the anchors (the leash, resync)."""
         key = (self.env.episode_step.tobytes(), self.clip.tobytes(), self.start_time.tobytes())
         if self._frames_key != key:
             offsets = np.array(REFERENCE_OFFSETS)
-            frames = self._clip_frames(self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt)
+            self._clip_cache = self._clip_frames(
+                self.start_time[None] + (self.env.episode_step[None] + offsets[:, None]) * self.dt)
+            self._frames_key, self._anchor_key = key, None
+        anchor_key = (self.anchor.tobytes(), self.turn.tobytes())
+        if self._anchor_key != anchor_key:
+            frames = self._anchored(self._clip_cache)
             self._frames = {k: {name: v[i] for name, v in frames.items()} for i, k in enumerate(REFERENCE_OFFSETS)}
-            self._frames_key = key
-        return self._anchored(self._frames[steps_ahead])
+            self._anchor_key = anchor_key
+        return self._frames[steps_ahead]
 
     def references_at(self, times: np.ndarray) -> dict[str, np.ndarray]:
         """Each env's reference at `times` (K, N) seconds into its clip (held at the clip's end),
@@ -241,12 +257,10 @@ class TrackingTask(Task):
             return ref
         out = dict(ref)
         if self.turn.any():
-            c, s = np.cos(self.turn), np.sin(self.turn)
-            zeros, ones = np.zeros_like(c), np.ones_like(c)
-            rz = np.stack((c, -s, zeros, s, c, zeros, zeros, zeros, ones), -1).reshape(-1, 3, 3)
+            c, s = np.cos(self.turn)[:, None], np.sin(self.turn)[:, None]  # (N, 1): over the bodies
             for key in ("pos", "lin_vel", "ang_vel"):
-                out[key] = np.einsum("nij,...nbj->...nbi", rz, ref[key])
-            out["rot"] = np.einsum("nij,...nbjk->...nbik", rz, ref["rot"])
+                out[key] = _turned(ref[key], c, s, axis=-1)
+            out["rot"] = _turned(ref["rot"], c[..., None], s[..., None], axis=-2)  # its rows: Rz @ rot
         else:
             out["pos"] = ref["pos"].copy()
         out["pos"][..., :2] += self.anchor[:, None, :]
