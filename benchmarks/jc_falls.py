@@ -35,7 +35,8 @@ from tasktokens.training.task_tokens import load_eval_policy
 SPEED_BANDS = ((0.0, 1e-6, "stop"), (1.2, 2.0, "1.2-2 m/s"), (2.0, 3.0, "2-3 m/s"), (3.0, 4.0, "3-4 m/s"),
                (4.0, 6.01, "4-6 m/s"))
 TURN_BANDS = ((0.0, 0.8), (0.8, 1.6), (1.6, 2.4), (2.4, math.pi + 1e-6))  # rad
-OWN_ASKS = ((0.0, 1.0), (0.5, 1.0), (1.0, 1.0), (2.0, 1.0), (0.0, 1.5), (0.0, 2.0))  # (turn rad, speed factor)
+OWN_ASKS = ((0.0, 1.0), (0.5, 1.0), (1.0, 1.0), (2.0, 1.0), (0.0, 1.5), (0.0, 2.0), (0.0, 3.0),
+            (1.0, 1.5), (2.0, 1.5), (2.0, 2.0))  # (turn rad, speed factor)
 
 
 @torch.no_grad()
@@ -88,8 +89,10 @@ def main() -> None:
                      + " | ".join(share(f, (t >= low) & (t < high) & (s < 3.0)) for s, t, f in runs) + " |")
     lines.append("| all | " + " | ".join(share(f, np.ones_like(f)) for *_, f in runs) + " |")
     for (turn, factor), ask_runs in own.items():
-        ask = "its own speed and direction" if (turn, factor) == (0.0, 1.0) else (
-            f"its own speed, turned {turn:g} rad" if factor == 1.0 else f"its own direction, x{factor:g} its speed")
+        ask = ("its own speed and direction" if (turn, factor) == (0.0, 1.0) else
+               f"its own speed, turned {turn:g} rad" if factor == 1.0 else
+               f"its own direction, x{factor:g} its speed" if turn == 0.0 else
+               f"turned {turn:g} rad at x{factor:g} its speed")
         lines.append(f"| all, asked {ask} | " + " | ".join(share(f, np.ones_like(f)) for *_, f in ask_runs) + " |")
     print("\n".join(lines))
     if args.results:
