@@ -172,6 +172,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
                            rollout_log_std=args.rollout_log_std, noise_ramp_start=args.noise_ramp_start,
                            noise_ramp_frames=args.noise_ramp_frames, rollout_latent=args.rollout_latent,
                            kl_free_nats=args.kl_free_nats, jc_pattern=args.jc_pattern, walk_prompts=args.walk_prompts,
+                           ask_prompts=args.ask_prompts, ask_speed_cap=args.ask_speed_cap,
                            prior_weight=args.prior_action_weight, leash=args.leash, resync=args.resync,
                            **({} if args.drift is None else {"drift": args.drift}))
     result = distill(env, expert, student, config, args.run_dir, resume=resume)
@@ -680,6 +681,13 @@ def _add_pretrain_distill_parser(sub) -> None:
     p.add_argument("--walk-prompts", type=_probability, default=0.0, metavar="P",
                    help="the share of locomotion episodes conditioned by Direction's hand-made walking prompt "
                         "fitted to the clip (its speed and direction over the next second) instead of its own future")
+    p.add_argument("--ask-prompts", type=_probability, default=0.0, metavar="P",
+                   help="the share of locomotion episodes conditioned by Direction's walking prompt for a drawn goal "
+                        "(any direction, 0-6 m/s), the reference moved every 10 steps to the library frame near the "
+                        "body whose next second travels as asked (motion matching)")
+    p.add_argument("--ask-speed-cap", type=_positive_float, default=None, metavar="M/S",
+                   help="the fastest travel the ask matcher looks for, while the prompt still asks its own speed "
+                        "(default: the ask's)")
     p.add_argument("--leash", type=_positive_float, default=None, metavar="M",
                    help="drag the reference after a rollout whose pelvis lags it by more than M metres horizontally, "
                         "so that drifting rollouts go on (default: they end on the drift rule)")

@@ -186,16 +186,8 @@ def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor
     frames.time = default_times(n, dt=dt)
     tau = frames.time  # (N, T)
     start = ctx.heading.unsqueeze(-1)
-    travel = torch.atan2(direction[:, 1], direction[:, 0]).unsqueeze(-1)
-    if arc:
-        yaw, turning, side = _turn_toward(start, travel, tau)
-        # The integral of the unit heading while it turns, then the straight line along the direction.
-        bend = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
-        bend = bend * (side / TURN_RATE).unsqueeze(-1)
-    else:
-        yaw, turning, bend = travel.expand_as(tau), torch.zeros_like(tau), 0.0
-    line = torch.stack((torch.cos(travel), torch.sin(travel)), -1) * (tau - turning).unsqueeze(-1)
-    shift = speed.view(n, 1, 1) * (bend + line)  # (N, T, 2)
+    yaw, path = walking_path(start, direction, tau, arc)
+    shift = speed.view(n, 1, 1) * path  # (N, T, 2)
     root_xy = ctx.bodies.pos[:, 0, :2].unsqueeze(1)
     for slot, height in heights.items():
         frames.pos[:, :, slot, :2] = root_xy + shift
@@ -205,6 +197,22 @@ def walking_frames(ctx: PriorState, direction: torch.Tensor, speed: torch.Tensor
     frames.root_vel[..., :2] = speed.view(n, 1, 1) * torch.stack((torch.cos(yaw), torch.sin(yaw)), -1)
     frames.root_yaw[:] = face_yaw
     return frames
+
+
+def walking_path(start: torch.Tensor, direction: torch.Tensor, tau: torch.Tensor,
+                 arc: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """(heading (N, T), ground shift (N, T, 2) per m/s of speed) at times tau (N, T) of the walk
+    `walking_frames` prompts from heading `start` (N, 1) toward `direction` (N, 2)."""
+    travel = torch.atan2(direction[:, 1], direction[:, 0]).unsqueeze(-1)
+    if arc:
+        yaw, turning, side = _turn_toward(start, travel, tau)
+        # The integral of the unit heading while it turns, then the straight line along the direction.
+        bend = torch.stack((torch.sin(yaw) - torch.sin(start), torch.cos(start) - torch.cos(yaw)), -1)
+        bend = bend * (side / TURN_RATE).unsqueeze(-1)
+    else:
+        yaw, turning, bend = travel.expand_as(tau), torch.zeros_like(tau), 0.0
+    line = torch.stack((torch.cos(travel), torch.sin(travel)), -1) * (tau - turning).unsqueeze(-1)
+    return yaw, bend + line
 
 
 def _turn_toward(start: torch.Tensor, target: torch.Tensor, tau: torch.Tensor):

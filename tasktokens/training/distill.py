@@ -20,7 +20,8 @@ coefficient alone the KL of the shipped BFM fell to 6e-4 nats and the decoder st
 `prior_weight` also trains the action decoded from z = mu_prior (objectives/distillation.py).
 `walk_prompts` is the share of locomotion episodes the tracking task conditions by a walking prompt
 fitted to the clip, the shape of the tasks' hand-made J.C. prompts (envs/tasks/tracking.py): set on
-the env's task at the start of the run.
+the env's task at the start of the run. `ask_prompts` is the share prompted instead with a drawn
+Direction goal, their reference matched to it (motion matching, the same module).
 Normalisers move between iterations only, as in training/ppo.py.
 Resumable: the student (a BFM checkpoint), the optimiser state and the env's (the tracking
 curriculum) are written atomically every few minutes and at the end.
@@ -73,6 +74,8 @@ class DistillConfig:
     prior_weight: float = 0.0  # weight of the MSE of the prior latent's action (objectives/distillation.py)
     jc_pattern: float = 0.0  # the share of episodes conditioned as the tasks' J.C. priors do (training/masking.py)
     walk_prompts: float = 0.0  # the share of locomotion episodes prompted as Direction's J.C. prior (tracking.py)
+    ask_prompts: float = 0.0  # the share prompted with a drawn Direction goal, the reference matched to it (tracking.py)
+    ask_speed_cap: float | None = None  # m/s: the fastest travel the ask matcher looks for (tracking.py)
     leash: float | None = None  # m: the reference is dragged after a rollout that drifts farther (tracking.py)
     drift: float = DRIFT  # m: a body farther than this from its reference ends the episode (tracking.py)
     resync: bool = False  # a drifted episode goes on from the library frame nearest its pose (tracking.py)
@@ -95,9 +98,11 @@ class DistillConfig:
             raise ValueError(f"prior_weight must be a finite number >= 0, got {self.prior_weight}")
         if not (math.isfinite(self.drift) and self.drift > 0):
             raise ValueError(f"drift must be a finite number > 0 (m), got {self.drift}")
-        if self.leash is not None and not (math.isfinite(self.leash) and self.leash > 0):
-            raise ValueError(f"leash must be a finite number > 0 (m) or None, got {self.leash}")
-        for name in ("jc_pattern", "walk_prompts"):
+        for name in ("leash", "ask_speed_cap"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0 or None, got {value}")
+        for name in ("jc_pattern", "walk_prompts", "ask_prompts"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
 
@@ -205,7 +210,9 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     n = env.batch_size.numel()
     masker = TargetMasker(n, generator, jc_pattern=config.jc_pattern)
     task = env.base_env.task
-    task.walk_prompts = config.walk_prompts  # drawn from the next reset on
+    task.walk_prompts, task.ask_prompts = config.walk_prompts, config.ask_prompts  # drawn from the next reset on
+    task.ask_speed_cap = config.ask_speed_cap
+    task.check_prompt_shares()
     task.leash, task.drift, task.resync = config.leash, config.drift, config.resync
     loss_fn = DistillationLoss(student)
     expert.eval()
@@ -233,7 +240,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
             while frames < config.total_frames:
                 records = []
                 share, noise_std = config.expert_share(frames), config.noise_std(frames)
-                resyncs = task.resyncs.sum()
+                resyncs, switches = task.resyncs.sum(), task.switches.sum()
                 for group in optimizer.param_groups:
                     group["lr"] = config.lr_at(frames)
                 for _ in range(config.steps_per_iteration):
@@ -264,7 +271,9 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
                 frames += len(batch) * ranks
                 stats = {**{k: losses[k].item() for k in losses if k != "loss"}, "beta": beta, "expert_share": share,
                          "lr": optimizer.param_groups[0]["lr"], "noise_std": noise_std,
-                         **({"resyncs": float(task.resyncs.sum() - resyncs) / len(batch)} if config.resync else {})}
+                         **({"resyncs": float(task.resyncs.sum() - resyncs) / len(batch)} if config.resync else {}),
+                         **({"ask_switches": float(task.switches.sum() - switches) / len(batch)}
+                            if config.ask_prompts else {})}
                 for name, value in stats.items() if leader else ():
                     logger.log_scalar(name, value, step=frames)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in stats.items()}, refresh=False)

@@ -11,7 +11,8 @@ from tasktokens.envs.priors import NEAR_STEPS, TARGET_MASK, TARGET_SLOTS, TARGET
 from tasktokens.envs.observations import heading
 from tasktokens.envs.rotations import quat_from_yaw, quat_mul
 from tasktokens.envs.tasks.common import wrap_angle
-from tasktokens.envs.tasks.tracking import DRIFT, FUTURE_STEPS, REF_ACTION, STILL_SPEED, WALK_FIT_SECONDS, WALK_PROMPT
+from tasktokens.envs.tasks.tracking import (ASK_SPEEDS, DRIFT, FUTURE_STEPS, REF_ACTION, STILL_SPEED, WALK_FIT_SECONDS,
+                                           WALK_PROMPT)
 
 
 def _env(motion, n=3):
@@ -231,3 +232,38 @@ def test_walk_prompts_are_off_by_default_and_a_probability():
     assert not env.reset()[WALK_PROMPT].any()
     with pytest.raises(ValueError, match="walk_prompts must be a probability"):
         TrackingTask(walk_prompts=1.5)
+
+
+def test_ask_prompts_prompt_a_drawn_goal_and_match_the_reference_to_it():
+    motion = MotionLibrary(["walk_then_faster", "walk_then_stop", "kick"], mirror=False,
+                           path=default_motion_dir().with_name("motions_v2"))
+    task = TrackingTask(walk_prompts=0.0, ask_prompts=1.0)
+    task.schedule = (np.array([0, 0, 2]), np.array([1.9, 1.9, 0.5]))  # the shared walk, 0.1 s before the branches part
+    env = make_env(task, 3, seed=0, priors="jc", motion=motion)
+    td = env.reset()
+    assert td[WALK_PROMPT].reshape(-1).tolist() == [True, True, False] and task.ask.tolist() == [True, True, False]
+    speeds = task.ask_speed[:2]
+    assert ((speeds == 0) | ((speeds > ASK_SPEEDS[0]) & (speeds < ASK_SPEEDS[1]))).all()
+    root_velocity = td[TARGETS][:2, NEAR_STEPS - 1, 108:111].norm(dim=-1).numpy()  # the t+10 root entry
+    np.testing.assert_allclose(root_velocity, speeds, rtol=1e-5)  # the prompt asks the drawn speed
+    base = env.base_env
+    qpos, qvel = _put_on_reference(base)
+    base.episode_step[:] = 1  # a matching step, the body still on its reference
+    task.start_time[:] -= task.dt
+    facing = heading(base._context(np.zeros((3, 28))).bodies.rot)[0]
+    task.ask_direction[:2] = [np.cos(facing), np.sin(facing)]
+    task.ask_speed[:2] = [0.0, 1.6]  # stop; speed up straight on
+    ctx = base._context(np.zeros((3, 28)))
+    task.after_step(ctx)
+    assert task.clip.tolist() == [1, 0, 2] and task.switches.tolist() == [1, 0, 0]
+    assert task.error.max() < 0.03  # the matched frames lie on the body (within the slack: a few cm)
+    task.clip[:2], task.start_time[:2] = 0, 1.9 - task.dt
+    task.ask_speed_cap = 0.6  # the matcher looks for 0.6 m/s at most: the stop's pace, not the speed-up's
+    task.after_step(ctx)
+    assert task.clip.tolist() == [1, 1, 2]
+    with pytest.raises(ValueError, match="walk_prompts \\+ ask_prompts must be at most 1"):
+        TrackingTask(walk_prompts=0.6, ask_prompts=0.5)
+    with pytest.raises(ValueError, match="ask_prompts must be a probability"):
+        TrackingTask(ask_prompts=-0.1)
+    with pytest.raises(ValueError, match="ask_speed_cap must be > 0"):
+        TrackingTask(ask_speed_cap=0.0)

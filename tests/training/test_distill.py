@@ -63,7 +63,7 @@ def test_rollout_action_mixes_the_expert_in_then_adds_the_rollout_noise():
     assert rollout_action(student + 0.99, label, DistillConfig(rollout_log_std=0.0), 10**9, generator).max() == 1.0
     with pytest.raises(ValueError, match="rollout_log_std"):
         DistillConfig(rollout_log_std=float("nan"))
-    for bad in ({"leash": 0.0}, {"leash": float("inf")}, {"drift": -1.0}):
+    for bad in ({"leash": 0.0}, {"leash": float("inf")}, {"drift": -1.0}, {"ask_speed_cap": 0.0}):
         with pytest.raises(ValueError, match=f"{next(iter(bad))} must be a finite number > 0"):
             DistillConfig(**bad)
 
@@ -225,11 +225,13 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
           "--init", str(tmp_path / "student" / "student.pt")])
     main(["pretrain-distill", "--run-dir", str(tmp_path / "cold"), "--clips", "walk", *flags, "--seed", "1",
           "--jc-pattern", "0.5", "--prior-action-weight", "0.5", "--walk-prompts", "0.25", "--leash", "0.1", "--drift", "1",
-          "--resync"])
+          "--resync", "--ask-prompts", "0.5", "--ask-speed-cap", "2"])
     config = json.loads((tmp_path / "cold" / "distill_config.json").read_text())
     assert config["jc_pattern"] == 0.5 and config["prior_weight"] == 0.5 and config["walk_prompts"] == 0.25
     assert config["leash"] == 0.1 and config["drift"] == 1.0 and config["resync"] is True
-    assert (tmp_path / "cold" / "distill" / "scalars" / "prior_mse.csv").exists()
+    assert config["ask_prompts"] == 0.5 and config["ask_speed_cap"] == 2.0
+    for scalar in ("prior_mse", "ask_switches"):
+        assert (tmp_path / "cold" / "distill" / "scalars" / f"{scalar}.csv").exists()
     gap = lambda run: max((a - b).abs().max().item() for a, b in  # noqa: E731
                           zip(load_bfm(tmp_path / run / "student.pt").parameters(), init.parameters()))
     assert gap("warm") < 0.01 < gap("cold")  # four Adam steps from the init, not a new seed's weights

@@ -32,6 +32,17 @@ student's rollouts last until it leaves the library's poses (twice as long as wi
 paper's noise), and the expert labels each state against a reference it was trained to track from
 there (the leash keeps the clip, and with the drift bound widened past 0.25 m the expert's labels
 degrade). Neither changed the falls of the students distilled with them: `pretraining/distill_v7`.
+
+Ask prompts (`ask_prompts`, set by distillation): that share of the locomotion episodes is
+conditioned by Direction's J.C. prompt for a goal drawn as Direction draws one (any direction; a
+speed in ASK_SPEEDS, or a stop), not fitted to the clip; and every REMATCH_STEPS steps (and on a
+resync) the reference moves to the library frame near the body whose next second travels as the
+prompt asks (`PoseIndex.nearest` with `travel`: motion matching). Fitted prompts only ever ask what
+the clip does; these ask what Direction asks of a walking state (turn and speed up at once, run at
+6 m/s), and the expert labels the library's nearest way of doing it, so that the BFM learns to do
+the closest thing it can instead of falling (the falls of `benchmarks/jc_falls.py`). With
+`ask_speed_cap` the matcher looks for at most that speed while the prompt still asks its own: the
+BFM learns to answer a faster ask with the fastest gait the cap allows (the run falls most).
 """
 
 from __future__ import annotations
@@ -43,7 +54,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from tasktokens import keys
 from tasktokens.envs.motion import MotionLibrary, is_locomotion
 from tasktokens.envs.observations import heading
-from tasktokens.envs.pose_index import PoseIndex
+from tasktokens.envs.pose_index import TRAVEL_SECONDS, PoseIndex
 from tasktokens.envs.priors import (
     CONDITIONABLE_BODIES,
     NEAR_STEPS,
@@ -55,6 +66,7 @@ from tasktokens.envs.priors import (
     as_float64,
     default_times,
     walking_frames,
+    walking_path,
 )
 from tasktokens.envs.tasks.base import StepContext, Task
 from tasktokens.envs.tasks.common import TASK_BODY_POS, head_and_pelvis, task_spec
@@ -72,6 +84,10 @@ FAILURE_FLOOR = 0.05  # every clip keeps some probability
 FAILURE_DECAY = 0.99  # per finished episode of that clip
 WALK_FIT_SECONDS = 1.0  # a walk prompt's speed and direction: the root's displacement over this long
 STILL_SPEED = 0.2  # m/s: a slower displacement is prompted as standing still (Direction's speed 0)
+ASK_SPEEDS = (0.0, 6.0)  # m/s: an ask prompt's speed is uniform in this range (Direction's reach 6) ...
+ASK_STOP_PROB = 0.1  # ... or 0 with this probability
+REMATCH_STEPS = 10  # an ask episode's reference moves to the best-matching frame this often
+ASK_SLACK = 0.2  # pose-feature distance past the nearest frame's that a matched frame may lie (~5 cm per body)
 
 
 def rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -104,6 +120,10 @@ class TrackingTask(Task):
             dragged after it (m; module doc); None: never dragged. Distillation sets it.
         resync: a drifted episode goes on from the library frame nearest its pose (module doc);
             distillation sets it. `resyncs` counts them per env since the env was made.
+        ask_prompts: the share of locomotion episodes conditioned by a drawn Direction goal, their
+            reference matched to it (module doc); distillation sets it. `switches` counts, per env,
+            the matches that moved an episode to another clip.
+        ask_speed_cap: the fastest travel (m/s) the ask matcher looks for (module doc); None: the ask's.
     Set `schedule = (clips, start_times)`, one per env, to start every episode of env i on
     clip clips[i] at start_times[i] (evaluation) instead of drawing them.
     """
@@ -112,20 +132,30 @@ class TrackingTask(Task):
 
     def __init__(self, motion: MotionLibrary | None = None, drift: float = DRIFT,
                  velocity_feedforward: bool = True, walk_prompts: float = 0.0, leash: float | None = None,
-                 resync: bool = False) -> None:
+                 resync: bool = False, ask_prompts: float = 0.0, ask_speed_cap: float | None = None) -> None:
         if not drift > 0:
             raise ValueError(f"drift must be > 0 m, got {drift}")
         if leash is not None and not leash > 0:
             raise ValueError(f"leash must be > 0 m or None, got {leash}")
         self.leash = leash
         self.resync = resync
-        if not 0.0 <= walk_prompts <= 1.0:
-            raise ValueError(f"walk_prompts must be a probability in [0, 1], got {walk_prompts}")
-        self.walk_prompts = walk_prompts
+        self.walk_prompts, self.ask_prompts, self.ask_speed_cap = walk_prompts, ask_prompts, ask_speed_cap
+        self.check_prompt_shares()
         self.motion = motion
         self.drift = drift
         self.velocity_feedforward = velocity_feedforward
         self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # fixed (clip, start time) per env
+
+    def check_prompt_shares(self) -> None:
+        """Both shares are probabilities of one draw per episode, so they must sum to at most 1."""
+        for name in ("walk_prompts", "ask_prompts"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
+        if self.walk_prompts + self.ask_prompts > 1.0:
+            raise ValueError(f"walk_prompts + ask_prompts must be at most 1 (shares of the same episodes), got "
+                             f"{self.walk_prompts} + {self.ask_prompts}")
+        if self.ask_speed_cap is not None and not self.ask_speed_cap > 0:
+            raise ValueError(f"ask_speed_cap must be > 0 m/s or None, got {self.ask_speed_cap}")
 
     def bind(self, env) -> None:
         super().bind(env)
@@ -157,6 +187,10 @@ class TrackingTask(Task):
         self.label = np.zeros(n, dtype=np.int64)  # which of its clip's descriptions each env shows
         self._actuated = env.actuated_qpos()
         self.walk_prompt = np.zeros(n, dtype=bool)
+        self.ask = np.zeros(n, dtype=bool)  # the episode is an ask prompt's (its walk_prompt is set too)
+        self.ask_direction = np.zeros((n, 2))  # world frame, unit
+        self.ask_speed = np.zeros(n)
+        self.switches = np.zeros(n, dtype=np.int64)
         self._locomotion = np.array([is_locomotion(name) for name in self.motion.names])
 
     def observation_spec(self) -> Composite:
@@ -203,8 +237,21 @@ class TrackingTask(Task):
         self.walk_prompt[env_ids] = False
         self.anchor[env_ids] = 0.0
         self.turn[env_ids] = 0.0
-        if self.walk_prompts:  # drawn only when asked, so that the default draws what it always drew
-            self.walk_prompt[env_ids] = self._locomotion[self.clip[env_ids]] & (self.rand(len(env_ids)) < self.walk_prompts)
+        self.ask[env_ids] = False
+        if self.walk_prompts or self.ask_prompts:  # drawn only when asked, so that the default draws what it always drew
+            coin = np.where(self._locomotion[self.clip[env_ids]], self.rand(len(env_ids)), np.inf)
+            self.walk_prompt[env_ids] = coin < self.walk_prompts + self.ask_prompts
+            self.ask[env_ids] = (coin >= self.walk_prompts) & self.walk_prompt[env_ids]
+            if self.ask_prompts:
+                self._draw_asks(env_ids)
+
+    def _draw_asks(self, env_ids: np.ndarray) -> None:
+        """Direction's goal for these envs: any direction, a speed in ASK_SPEEDS or a stop."""
+        n = len(env_ids)
+        angle = self.uniform(n, -np.pi, np.pi)
+        self.ask_direction[env_ids] = np.stack((np.cos(angle), np.sin(angle)), -1)
+        speed = self.uniform(n, *ASK_SPEEDS)
+        self.ask_speed[env_ids] = np.where(self.rand(n) < ASK_STOP_PROB, 0.0, speed)
 
     def label_embeddings(self) -> torch.Tensor:
         """(N, 384): the embedding of the description each env's episode shows of its clip."""
@@ -274,10 +321,32 @@ class TrackingTask(Task):
         self.anchor[over] += gap[over] * (1.0 - self.leash / distance[over])[:, None]
 
     def _resync_reference(self, env_ids: np.ndarray, b) -> None:
-        """Put these envs' references on the library frame nearest their bodies' pose, now."""
+        """Put these envs' references on the library frame nearest their bodies' pose, now (the
+        ask episodes' on the one that best matches their ask)."""
+        asking = self.ask[env_ids]
+        self._match_reference(env_ids[~asking], b)
+        self._match_reference(env_ids[asking], b, asked=True)
+        self.resyncs[env_ids] += 1
+
+    def _match_reference(self, env_ids: np.ndarray, b, asked: bool = False) -> None:
+        """Move these envs' references onto a library frame near their bodies' pose: the nearest,
+        or with `asked` the locomotion frame whose next second travels most as their ask prompts do."""
+        if not env_ids.size:
+            return
         if self._pose_index is None:
             self._pose_index = PoseIndex(self.motion, self.dt, margin=(max(FUTURE_STEPS) + 1) * self.dt)
-        match = self._pose_index.nearest(b.pos[env_ids], b.lin_vel[env_ids], b.rot[env_ids])
+        pos, lin_vel, rot = b.pos[env_ids], b.lin_vel[env_ids], b.rot[env_ids]
+        if asked:
+            start = torch.from_numpy(heading(rot)).unsqueeze(-1)
+            _, path = walking_path(start, torch.from_numpy(self.ask_direction[env_ids]),
+                                   torch.full((len(env_ids), 1), TRAVEL_SECONDS, dtype=torch.float64))
+            speed = self.ask_speed[env_ids] if self.ask_speed_cap is None else np.minimum(self.ask_speed[env_ids],
+                                                                                          self.ask_speed_cap)
+            travel = speed[:, None] * path[:, 0].numpy()
+            match = self._pose_index.nearest(pos, lin_vel, rot, travel=travel, slack=ASK_SLACK, clips=self._locomotion)
+            self.switches[env_ids] += match.clip != self.clip[env_ids]
+        else:
+            match = self._pose_index.nearest(pos, lin_vel, rot)
         self.clip[env_ids] = match.clip
         self.start_time[env_ids] = match.time - self.env.episode_step[env_ids] * self.dt
         self.turn[env_ids], self.anchor[env_ids] = match.turn, match.shift
@@ -285,13 +354,15 @@ class TrackingTask(Task):
         counts = np.array([len(self.motion.labels[c]) for c in match.clip])
         self.label[env_ids] = np.minimum(self.label[env_ids], counts - 1)
         self.walk_prompt[env_ids] &= self._locomotion[match.clip]
-        self.resyncs[env_ids] += 1
 
     # ------------------------------------------------------------ per step
     def after_step(self, ctx: StepContext) -> None:
         b = ctx.bodies
         if self.leash is not None:
             self._drag_reference(b.pos[:, 0, :2])
+        if self.ask.any():
+            due = np.flatnonzero(self.ask & (self.env.episode_step % REMATCH_STEPS == 1) & ~ctx.fallen)
+            self._match_reference(due, b, asked=True)
         dp = self._body_errors(b)
         if self.resync and (drifted := np.flatnonzero((dp.max(-1) > self.drift) & ~ctx.fallen)).size:
             self._resync_reference(drifted, b)
@@ -367,14 +438,19 @@ class TrackingTask(Task):
         return Prior(frames, prompt_on=torch.ones(n, dtype=torch.bool), text=self.label_embeddings())
 
     def _with_walk_prompts(self, frames: TargetFrames, ctx: PriorState, now: np.ndarray) -> TargetFrames:
-        """`frames` with the walk-prompt envs' replaced by Direction's prompt fitted to their clip."""
+        """`frames` with the walk-prompt envs' replaced by Direction's prompt fitted to their clip (the
+        ask episodes': for their ask)."""
         ahead = {name: value[0] for name, value in self.references_at((now + WALK_FIT_SECONDS)[None]).items()}
         shift = ahead["pos"][:, 0, :2] - self._reference(0)["pos"][:, 0, :2]  # from the step's cached reference
         speed = np.linalg.norm(shift, axis=-1) / WALK_FIT_SECONDS
         still = speed < STILL_SPEED
         travel = np.where(still, heading(ahead["rot"]), np.arctan2(shift[:, 1], shift[:, 0]))
         direction = np.stack((np.cos(travel), np.sin(travel)), -1)
-        walk = walking_frames(ctx, as_float64(direction), as_float64(np.where(still, 0.0, speed)), as_float64(travel),
+        speed = np.where(still, 0.0, speed)
+        asking = self.ask
+        direction[asking], speed[asking] = self.ask_direction[asking], self.ask_speed[asking]
+        travel[asking] = np.arctan2(self.ask_direction[asking, 1], self.ask_direction[asking, 0])
+        walk = walking_frames(ctx, as_float64(direction), as_float64(speed), as_float64(travel),
                               self.dt, {PELVIS: PELVIS_WALK_HEIGHT})
         walk.slots[:] = jc_slots()
         walk.visible[:] = walk.slots.flatten(2).any(-1)
