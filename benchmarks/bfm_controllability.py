@@ -26,10 +26,10 @@ import time
 import numpy as np
 import torch
 
-from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
+from tasktokens.bench import add_bfm_flag, bfm_label, bfm_names, bfm_path, write_results
 from tasktokens.cli import POSITIVE
 from tasktokens.envs.motion import MotionLibrary
-from tasktokens.modules.bfm import content_hash, load_bfm
+from tasktokens.modules.bfm import load_bfm
 from tasktokens.training import controllability as ctl
 from tasktokens.training import evaluate as ev
 from tasktokens.training.task_tokens import TaskTokensConfig
@@ -137,7 +137,7 @@ def main() -> None:
     for name in names:
         bfm = load_bfm(bfm_path(name))
         per_bfm.append(rows_for(bfm, args, motion))
-        labels.append(f"{name} ({content_hash(bfm)[:8]})")
+        labels.append(bfm_label(name, bfm))
         print(f"{labels[-1]} done after {time.perf_counter() - start:.0f} s", flush=True)
     text = table(labels, per_bfm)
     print(text)

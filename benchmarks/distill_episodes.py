@@ -21,11 +21,11 @@ import numpy as np
 import torch
 
 from tasktokens import keys
-from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
+from tasktokens.bench import add_bfm_flag, bfm_label, bfm_names, bfm_path, write_results
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.motion import is_locomotion
 from tasktokens.envs.tasks.tracking import DRIFT
-from tasktokens.modules.bfm import bfm_inputs, content_hash, load_bfm
+from tasktokens.modules.bfm import bfm_inputs, load_bfm
 from tasktokens.training.distill import student_mean, unmasked_future
 from tasktokens.training.masking import TargetMasker
 
@@ -104,7 +104,7 @@ def main() -> None:
         print(lines[-1], flush=True)
     print("\n".join(lines))
     if args.results:
-        hashes = ", ".join(f"{name} ({content_hash(bfm)[:8]})" for name, bfm in zip(names, bfms))
+        hashes = ", ".join(bfm_label(name, bfm) for name, bfm in zip(names, bfms))
         details = (f"{args.envs} envs x {args.steps} steps of the tracking env on {motion.num_clips} clips (with mirrors) of "
                    f"{args.motion}, walk prompts {args.walk_prompts}, J.C. pattern {args.jc_pattern}, the prior latent, "
                    f"action noise exp({args.rollout_log_std}), seed 0; BFM {hashes}")

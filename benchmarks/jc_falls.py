@@ -23,13 +23,13 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tasktokens import keys
-from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
+from tasktokens.bench import add_bfm_flag, bfm_label, bfm_names, bfm_path, write_results
 from tasktokens.envs import make_env
 from tasktokens.envs.observations import heading
 from tasktokens.envs.tasks.common import wrap_angle
 from tasktokens.envs.tasks.direction import SEGMENT_STEPS
 from tasktokens.envs.tasks.tracking import STILL_SPEED
-from tasktokens.modules.bfm import content_hash, load_bfm
+from tasktokens.modules.bfm import load_bfm
 from tasktokens.training.task_tokens import load_eval_policy
 
 SPEED_BANDS = ((0.0, 1e-6, "stop"), (1.2, 2.0, "1.2-2 m/s"), (2.0, 3.0, "2-3 m/s"), (3.0, 4.0, "3-4 m/s"),
@@ -96,7 +96,7 @@ def main() -> None:
         lines.append(f"| all, asked {ask} | " + " | ".join(share(f, np.ones_like(f)) for *_, f in ask_runs) + " |")
     print("\n".join(lines))
     if args.results:
-        hashes = ", ".join(f"{name} ({content_hash(load_bfm(bfm_path(name)))[:8]})" for name in names)
+        hashes = ", ".join(bfm_label(name, load_bfm(bfm_path(name))) for name in names)
         details = (f"J.C.-only on Direction's evaluation env, {args.envs} envs, seed 0, the first {SEGMENT_STEPS}-step "
                    f"segment, the mean action; BFM {hashes}")
         flags = "".join(f" --bfm {name}" for name in names)

@@ -21,9 +21,9 @@ import time
 import numpy as np
 import torch
 
-from tasktokens.bench import add_bfm_flag, bfm_names, bfm_path, write_results
+from tasktokens.bench import add_bfm_flag, bfm_label, bfm_names, bfm_path, write_results
 from tasktokens.envs import priors
-from tasktokens.modules.bfm import content_hash, load_bfm
+from tasktokens.modules.bfm import load_bfm
 from tasktokens.training.controllability import survival
 
 NOISE = (None, -5.0, -4.0, -3.5, -2.9)  # log-std of the action noise; None: the mean action
@@ -56,7 +56,7 @@ def main() -> None:
         print(lines[-1], flush=True)
     print("\n".join(lines))
     if args.results:
-        described = ", ".join(f"{name} ({content_hash(bfm)[:8]})" for name, bfm in zip(names, bfms))
+        described = ", ".join(bfm_label(name, bfm) for name, bfm in zip(names, bfms))
         details = (f"J.C.-only on Direction's training env, {args.envs} envs x {args.steps} steps, seed 0: envs "
                    f"never terminated (fall), and mean steps to the first termination (survivors count "
                    f"{args.steps}); BFM {described}. -2.9 is the BFM's own sigma, -4.0 the Task Tokens CPU default")

@@ -216,6 +216,13 @@ def bfm_path(name: str) -> str | None:
     return None if name == SHIPPED else name
 
 
+def bfm_label(name: str, bfm) -> str:
+    """A --bfm name with the first 8 digits of its BFM's content hash, as the tables and provenance cite it."""
+    from tasktokens.modules.bfm import content_hash
+
+    return f"{name} ({content_hash(bfm)[:8]})"
+
+
 def machine() -> str:
     return f"{os.cpu_count()} cores, torch {torch.__version__}, mujoco {mujoco.__version__}, {torch.get_num_threads()} torch threads"
 

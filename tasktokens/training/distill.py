@@ -212,7 +212,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     task = env.base_env.task
     task.walk_prompts, task.ask_prompts = config.walk_prompts, config.ask_prompts  # drawn from the next reset on
     task.ask_speed_cap = config.ask_speed_cap
-    task.check_prompt_shares()
+    task.check_prompt_settings()
     task.leash, task.drift, task.resync = config.leash, config.drift, config.resync
     loss_fn = DistillationLoss(student)
     expert.eval()

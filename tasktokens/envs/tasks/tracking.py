@@ -140,14 +140,15 @@ class TrackingTask(Task):
         self.leash = leash
         self.resync = resync
         self.walk_prompts, self.ask_prompts, self.ask_speed_cap = walk_prompts, ask_prompts, ask_speed_cap
-        self.check_prompt_shares()
+        self.check_prompt_settings()
         self.motion = motion
         self.drift = drift
         self.velocity_feedforward = velocity_feedforward
         self.schedule: tuple[np.ndarray, np.ndarray] | None = None  # fixed (clip, start time) per env
 
-    def check_prompt_shares(self) -> None:
-        """Both shares are probabilities of one draw per episode, so they must sum to at most 1."""
+    def check_prompt_settings(self) -> None:
+        """The prompt shares are probabilities of one draw per episode, so they must sum to at most 1;
+        the ask matcher's speed cap must be a speed."""
         for name in ("walk_prompts", "ask_prompts"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1], got {getattr(self, name)}")
