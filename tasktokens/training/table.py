@@ -109,6 +109,9 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     except RunDirInUse as e:  # another `tasktokens table` runs this cell now: leave it to that one
         return {"status": "busy", "error": str(e)}
     except Exception as e:  # reported in the table, not dropped
+        stop = _interrupt_behind(e)
+        if stop is not None:  # a stop (SIGTERM, Ctrl-C) that a library's cleanup turned into another error
+            raise stop from e
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
         (run_dir / "cell.json").write_text(json.dumps(record, indent=1))
         return record
@@ -119,6 +122,19 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
            "task": cell.task, "method": cell.method, "seed": cell.seed}
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1))
     return out
+
+
+def _interrupt_behind(error: BaseException) -> BaseException | None:
+    """The SystemExit or KeyboardInterrupt (SIGTERM by cli._stop_on_sigterm, Ctrl-C) that `error` was
+    raised while handling, if any: torchrl's functional loss turns one raised inside it into a
+    RuntimeError on its way out, which would otherwise mark a healthy cell dead and run the next one."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if not isinstance(error, Exception):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
 
 
 def frames_to_reach(frames: list[float], curve: np.ndarray, level: float) -> float | None:
@@ -155,6 +171,7 @@ def aggregate(root: Path, cells_: list[Cell], frames: int | None = None) -> dict
                 "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
                 "naturalness": float(np.mean([e["naturalness"] for e in done])) if done and all(
                     "naturalness" in e for e in done) else None,
+                "bfm": ", ".join(sorted({e.get("bfm") or "none" for e in done})) if done else "-",
                 "dirs": [str(d) for d, e in zip(dirs, evals) if "success_rate" in e],
             }
         _convergence(table[task])
@@ -192,7 +209,7 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     notes = "; ".join(f"a seed died: {d}" for d in row["died"])
     averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
     natural = "-" if row.get("naturalness") is None else f"{row['naturalness']:.3f}"
-    return (f"| {LABELS[method]} | {row['seeds']} | {_percent(row['success'], row['std'])} | {averaged} | {paper_text} | "
+    return (f"| {LABELS[method]} | {row['bfm']} | {row['seeds']} | {_percent(row['success'], row['std'])} | {averaged} | {paper_text} | "
             f"{natural} | {row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | "
             f"{ratio} | {notes} |")
 
@@ -200,7 +217,8 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
 def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
     """TABLE.md: one section per task, one row per method; and <table>_<task>_convergence.png beside it."""
     lines = ["# The paper's table on our stack", "",
-             f"Every figure: `{command}` (BFM: {bfm}). Success (%) over the cells' seeds (mean +- population "
+             f"Every figure: `{command}` (the BFM of the Task Tokens, fine-tune and J.C.-only cells: {bfm}; each "
+             "row names the BFM its cells ran, by its hash's first 12 digits, none for PPO from scratch). Success (%) over the cells' seeds (mean +- population "
              f"std), {EVAL_WINDOWS}+ evaluation windows per seed; the paper's figure (5 seeds, ~120M frames) beside "
              "it. Convergence: the frames a method's mean eval curve needs to reach 90% of Task Tokens' final "
              "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached). Direction and "
@@ -209,9 +227,9 @@ def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
              "motion to the nearest motion of the clips (training/naturalness.py; 0: the clips' own, lower is "
              "more human-like).", ""]
     for task, rows in table.items():
-        lines += [f"## {task}", "", "| method | seeds | success (%) | 1 s averaged rule (%) | paper (%) | naturalness "
+        lines += [f"## {task}", "", "| method | BFM | seeds | success (%) | 1 s averaged rule (%) | paper (%) | naturalness "
                   "| windows | frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio | notes |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for method, row in rows.items():
             lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
         curves = {LABELS[m]: row["dirs"] for m, row in rows.items() if row["dirs"] and m != "jc_only"}

@@ -46,11 +46,25 @@ def test_a_cell_that_dies_is_recorded_and_reported(tmp_path):
     assert row["seeds"] == 0 and "no BFM checkpoint" in row["died"][0]
 
 
+def test_a_stop_signal_turned_into_another_error_stops_the_table_without_marking_the_cell(tmp_path, monkeypatch):
+    def stopped_inside_a_loss(*args, **kwargs):
+        try:
+            raise SystemExit("stopped by signal 15")  # what cli._stop_on_sigterm raises
+        except SystemExit:  # torchrl's functional loss, on its way out of the interrupted call
+            raise RuntimeError("Converting a tensordict to boolean value is not permitted")
+
+    monkeypatch.setattr("tasktokens.training.task_tokens.train_task", stopped_inside_a_loss)
+    with pytest.raises(SystemExit, match="signal 15"):
+        tb.run_cell(tb.Cell("direction", "ppo", 0), tmp_path, 64, SMALL, progress=False)
+    assert not (tmp_path / "direction" / "ppo" / "seed0" / "cell.json").exists()
+
+
 def _cell(root: Path, method: str, seed: int, success: float, curve: list[tuple[int, float]]) -> None:
     run = tb.Cell("strike", method, seed).run_dir(root)
     (run / "ppo" / "scalars").mkdir(parents=True)
     (run / "eval.json").write_text(json.dumps({"success_rate": success, "windows": 256.0, "fall_rate": 0.1,
-                                               "budget": 400, "wall_seconds": 600.0, "naturalness": success}))
+                                               "budget": 400, "wall_seconds": 600.0, "naturalness": success,
+                                               "bfm": None if method == "ppo" else "tiny0"}))
     (run / "ppo" / "scalars" / "eval_success_rate.csv").write_text("".join(f"{f},{v}\n" for f, v in curve))
 
 
@@ -69,7 +83,8 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     out = tmp_path / "TABLE.md"
     tb.write_table({"strike": table}, out, "tasktokens table --tasks strike", "tiny")
     text = out.read_text()
-    assert "| Task Tokens (+J.C.) | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 0.600 | 512 | 400 | 10 |" in text
+    assert "| Task Tokens (+J.C.) | tiny0 | 2 | 60.0 +- 10.0 | - | 76.6 +- 3.5 | 0.600 | 512 | 400 | 10 |" in text
+    assert "| PPO from scratch | none | 1 |" in text  # PPO from scratch runs no BFM
     assert "| 400 | 2.00 |" in text and (tmp_path / "TABLE_strike_convergence.png").exists()
 
 
