@@ -10,7 +10,10 @@ trained), the figures a Task Token can only build on:
   (turn left 90 deg vs right 90 deg, ahead vs stop, ...); PPO's exploration sigma is the scale;
 - `latent_kl` and `latent_gain`: KL(posterior || prior) on masked tracking data, and how far the
   action moves when z is drawn at the prior's own sigma instead of its mean;
-- `survival`: walkers that stay up under Gaussian action noise.
+- `survival`: walkers that stay up under Gaussian action noise;
+- `token_reach`: for a trained task token, how far it moves the action against no token, against a
+  random token of its norm, and how far a token of its norm can move it (gradient ascent on the
+  token): whether the BFM leaves a token room, and how much of it training used.
 """
 
 from __future__ import annotations
@@ -182,3 +185,40 @@ def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int
         out, td = env.step_and_maybe_reset(td)
         start = out["next", keys.DONE].reshape(num_envs)
     return float(np.mean(kls))
+
+
+def _rms(delta: torch.Tensor) -> float:
+    return delta.pow(2).mean().sqrt().item()
+
+
+def token_reach(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], tokens: torch.Tensor,
+                norm_scales: tuple[float, ...] = (1.0, 3.0), steps: int = 60, seed: int = 0) -> dict[str, float]:
+    """At the states `inputs` (the BFM's forward arguments, N rows) with the trained task tokens
+    `tokens` (N, k, d): the RMS action change of the trained token against no token, of a random
+    token of the same norm per row, and, per scale c of `norm_scales`, of a token found by `steps`
+    of Adam ascent on that change with its norm held at most c times the trained token's."""
+    if tokens.ndim != 3 or tokens.shape[0] != inputs["observation"].shape[0]:
+        raise ValueError(f"tokens must be (N, k, d) with N = the states' {inputs['observation'].shape[0]}, "
+                         f"got {tuple(tokens.shape)}")
+    norm = tokens.norm(dim=-1, keepdim=True)
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        none = bfm(**inputs)
+        random = torch.randn(tokens.shape, generator=generator)
+        out = {"trained": _rms(bfm(**inputs, extra_tokens=tokens) - none),
+               "random": _rms(bfm(**inputs, extra_tokens=random / random.norm(dim=-1, keepdim=True) * norm) - none),
+               "token_norm": norm.mean().item(),
+               "state_token_norm": bfm.state_tokens(inputs["observation"]).norm(dim=-1).mean().item()}
+    for scale in norm_scales:
+        free = tokens.detach().clone().requires_grad_(True)
+        optimizer = torch.optim.Adam([free], lr=0.05)
+        for _ in range(steps):
+            loss = -(bfm(**inputs, extra_tokens=free) - none).pow(2).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            with torch.no_grad():  # back onto the ball of c times the trained token's norm
+                free.mul_(torch.clamp(scale * norm / free.norm(dim=-1, keepdim=True), max=1.0))
+        with torch.no_grad():
+            out[f"reach_x{scale:g}"] = _rms(bfm(**inputs, extra_tokens=free) - none)
+    return out

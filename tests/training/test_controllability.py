@@ -9,7 +9,7 @@ import numpy as np
 import torch
 import pytest
 
-from tasktokens.modules.bfm import load_bfm
+from tasktokens.modules.bfm import bfm_inputs, load_bfm
 from tasktokens.training import controllability as ctl
 
 BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "bfm_controllability.py"
@@ -69,3 +69,35 @@ def test_a_prompt_reaches_the_bfms_text_slot_and_its_response_is_measured(tiny_b
     assert result["speed"] >= 0 and result["yaw_rate"] >= 0 and 0 <= result["fell"] <= 1
     with pytest.raises(ValueError, match="needs an env with prior inputs"):
         prompt_response(actor, make_env("direction", 2, eval=True), "a person stands still", 5)
+
+
+def test_token_reach_measures_the_trained_token_against_none_random_and_the_ascent(tiny_bfm_path):
+    bfm = load_bfm(tiny_bfm_path)
+    _, td = ctl.walking_states(bfm, 4, steps=3)
+    inputs = bfm_inputs(td)
+    tokens = 0.5 * torch.randn(4, 1, bfm.config.width, generator=torch.Generator().manual_seed(1))
+    figures = ctl.token_reach(bfm, inputs, tokens, steps=20)
+    assert figures["trained"] > 0 and figures["random"] > 0
+    assert figures["token_norm"] == pytest.approx(tokens.norm(dim=-1).mean().item())
+    # the ascent starts at the trained token and only climbs; a larger ball reaches at least as far
+    assert figures["reach_x3"] >= figures["reach_x1"] >= figures["trained"]
+    with pytest.raises(ValueError, match=r"tokens must be \(N, k, d\)"):
+        ctl.token_reach(bfm, inputs, tokens[:, 0])
+
+
+@pytest.mark.slow
+def test_the_token_reach_benchmark_runs_on_a_tiny_task_tokens_run(tiny_bfm_path, tmp_path):
+    from tasktokens.training.ppo import PPOConfig
+    from tasktokens.training.task_tokens import TaskTokensConfig, train_task
+
+    small = TaskTokensConfig(num_envs=2, encoder_hidden=(16,), critic_hidden=(16,), eval_envs=1, eval_steps=10,
+                             ppo=PPOConfig(total_frames=64, frames_per_batch=64, minibatch=32, epochs=1))
+    train_task("strike", "task_tokens", tmp_path / "run", small, bfm_path=tiny_bfm_path, progress=False)
+    results = tmp_path / "RESULTS.md"
+    done = subprocess.run([sys.executable, str(BENCHMARK.with_name("token_reach.py")), "--policy",
+                           str(tmp_path / "run" / "checkpoint.pt"), "--bfm", str(tiny_bfm_path), "--envs", "2",
+                           "--steps", "40", "--results", str(results)], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = [line for line in results.read_text().splitlines() if line.startswith("| ") and "checkpoint.pt" in line]
+    assert rows and all(line.count(" | ") == 8 for line in rows)
