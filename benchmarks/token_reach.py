@@ -45,9 +45,9 @@ def policy_reach(checkpoint: str, bfm: str | None, envs: int, steps: int) -> dic
     out = {}
     for name, rows in (("priors hidden", hidden), ("all", torch.ones_like(hidden))):
         index = torch.nonzero(rows).flatten()
-        index = index[torch.linspace(0, len(index) - 1, min(MAX_STATES, len(index))).long()] if len(index) else index
         if not len(index):
             continue
+        index = index[torch.linspace(0, len(index) - 1, min(MAX_STATES, len(index))).long()]
         with torch.no_grad():
             tokens = encoder(visited[index].clone()).get(keys.TASK_TOKENS)
         figures = token_reach(model, {k: v[index] for k, v in inputs.items()}, tokens)

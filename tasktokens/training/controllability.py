@@ -142,6 +142,11 @@ def walking_states(bfm: BehaviorFoundationModel, num_envs: int, steps: int = 30,
     return env, td
 
 
+def _rms(delta: torch.Tensor) -> float:
+    """RMS over every env and joint: the scale all the action-change figures here are quoted in."""
+    return delta.pow(2).mean().sqrt().item()
+
+
 def prompt_authority(bfm: BehaviorFoundationModel, env, td, ask_a: tuple[float, float],
                      ask_b: tuple[float, float]) -> float:
     """RMS (over envs and joints) of the action difference between two (speed, turn) asks at the
@@ -150,7 +155,7 @@ def prompt_authority(bfm: BehaviorFoundationModel, env, td, ask_a: tuple[float, 
     for speed, turn in (ask_a, ask_b):
         _ask(env, speed, np.full(env.batch_size[0], turn))
         actions.append(mean_action(bfm, td.clone().update(env.base_env.priors(env.base_env._context(None)))))
-    return float((actions[0] - actions[1]).pow(2).mean().sqrt())
+    return _rms(actions[0] - actions[1])
 
 
 def latent_gain(bfm: BehaviorFoundationModel, td, seed: int = 0) -> float:
@@ -161,7 +166,7 @@ def latent_gain(bfm: BehaviorFoundationModel, td, seed: int = 0) -> float:
         mu, logvar = bfm.prior(*bfm.tokens(**inputs))
         z = mu + (0.5 * logvar).exp() * torch.randn(mu.shape, generator=generator)
         change = bfm.decode(inputs["observation"], z) - bfm.decode(inputs["observation"], mu)
-    return float(change.pow(2).mean().sqrt())
+    return _rms(change)
 
 
 def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int = 64, steps: int = 30,
@@ -185,10 +190,6 @@ def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int
         out, td = env.step_and_maybe_reset(td)
         start = out["next", keys.DONE].reshape(num_envs)
     return float(np.mean(kls))
-
-
-def _rms(delta: torch.Tensor) -> float:
-    return delta.pow(2).mean().sqrt().item()
 
 
 def token_reach(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], tokens: torch.Tensor,

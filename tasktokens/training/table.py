@@ -209,26 +209,27 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     notes = "; ".join(f"a seed died: {d}" for d in row["died"])
     averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
     natural = "-" if row.get("naturalness") is None else f"{row['naturalness']:.3f}"
-    return (f"| {LABELS[method]} | {row['bfm']} | {row['seeds']} | {_percent(row['success'], row['std'])} | {averaged} | {paper_text} | "
-            f"{natural} | {row['windows']} | {row['frames']:,} | {wall} | {_percent(row['fall_rate'])} | {reached} | "
-            f"{ratio} | {notes} |")
+    return (f"| {LABELS[method]} | {row['bfm']} | {row['seeds']} | {_percent(row['success'], row['std'])} | "
+            f"{averaged} | {paper_text} | {natural} | {row['windows']} | {row['frames']:,} | {wall} | "
+            f"{_percent(row['fall_rate'])} | {reached} | {ratio} | {notes} |")
 
 
 def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
     """TABLE.md: one section per task, one row per method; and <table>_<task>_convergence.png beside it."""
     lines = ["# The paper's table on our stack", "",
              f"Every figure: `{command}` (the BFM of the Task Tokens, fine-tune and J.C.-only cells: {bfm}; each "
-             "row names the BFM its cells ran, by its hash's first 12 digits, none for PPO from scratch). Success (%) over the cells' seeds (mean +- population "
-             f"std), {EVAL_WINDOWS}+ evaluation windows per seed; the paper's figure (5 seeds, ~120M frames) beside "
-             "it. Convergence: the frames a method's mean eval curve needs to reach 90% of Task Tokens' final "
-             "success, over Task Tokens' own (>1: slower than Task Tokens; - : never reached). Direction and "
-             "Steering also under our rule on the speed averaged over one second (the paper's rule is per step, "
-             "which no gait of the clips keeps inside +-20%). Naturalness: the mean distance of the evaluation's "
-             "motion to the nearest motion of the clips (training/naturalness.py; 0: the clips' own, lower is "
-             "more human-like).", ""]
+             "row names the BFM its cells ran, by its hash's first 12 digits, none for PPO from scratch). Success "
+             f"(%) over the cells' seeds (mean +- population std), {EVAL_WINDOWS}+ evaluation windows per seed; the "
+             "paper's figure (5 seeds, ~120M frames) beside it. Convergence: the frames a method's mean eval "
+             "curve needs to reach 90% of Task Tokens' final success, over Task Tokens' own (>1: slower than "
+             "Task Tokens; - : never reached). Direction and Steering also under our rule on the speed averaged "
+             "over one second (the paper's rule is per step, which no gait of the clips keeps inside +-20%). "
+             "Naturalness: the mean distance of the evaluation's motion to the nearest motion of the clips "
+             "(training/naturalness.py; 0: the clips' own, lower is more human-like).", ""]
     for task, rows in table.items():
-        lines += [f"## {task}", "", "| method | BFM | seeds | success (%) | 1 s averaged rule (%) | paper (%) | naturalness "
-                  "| windows | frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio | notes |",
+        lines += [f"## {task}", "", "| method | BFM | seeds | success (%) | 1 s averaged rule (%) | paper (%) "
+                  "| naturalness | windows | frames | wall (min, per seed) | fall rate | frames to 90% of TT | ratio "
+                  "| notes |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for method, row in rows.items():
             lines.append(_row(method, row, PAPER.get(task, {}).get(method)))
