@@ -18,28 +18,23 @@ import time
 
 import torch
 from tensordict.nn import TensorDictModuleBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tasktokens import keys
 from tasktokens.bench import SHIPPED, bfm_path, write_results
-from tasktokens.modules.bfm import BehaviorFoundationModel, bfm_inputs
-from tasktokens.training.controllability import token_reach
-from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+from tasktokens.modules.bfm import bfm_inputs
+from tasktokens.training.controllability import token_reach, visited_states
+from tasktokens.training.ppo import read_training_checkpoint
 
 MAX_STATES = 1500
 
 
 def policy_reach(checkpoint: str, bfm: str | None, envs: int, steps: int) -> dict[str, dict[str, float]]:
     """{"priors hidden": figures, "all": figures} for one Task Tokens checkpoint."""
-    actor, task, method, priors = load_eval_policy(checkpoint, None, bfm)
+    method = read_training_checkpoint(checkpoint)["metadata"].get("method")
     if method != "task_tokens":
         raise ValueError(f"{checkpoint} is a {method} run; token reach needs a task_tokens one")
-    model = next(m for m in actor.modules() if isinstance(m, BehaviorFoundationModel))
+    actor, model, visited = visited_states(checkpoint, None, bfm, envs, steps)
     encoder = next(m for m in actor.modules() if isinstance(m, TensorDictModuleBase) and keys.TASK_TOKENS in m.out_keys)
-    env = make_eval_env(task, method, priors, envs)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        visited = env.rollout(steps, actor, break_when_any_done=False).reshape(-1)
-    env.close()
     inputs = bfm_inputs(visited)
     hidden = ~inputs["target_mask"].flatten(1).any(-1) & ~inputs["text_mask"].flatten(1).any(-1)
     out = {}

@@ -126,10 +126,13 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     if _warm_start_wanted(args, resume, "checkpoint.pt"):
         record = load_checkpoint(args.init)
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
-        critic.load_state_dict(record["critic"])
+        fresh_critic = "critic" not in record  # a policy export (export-policy) has none
+        if not fresh_critic:
+            critic.load_state_dict(record["critic"])
         if args.fixed_log_std is not None:
             hold_log_std(actor, args.fixed_log_std)  # not the learned one it loaded
-        print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there)")
+        print(f"warm start from {args.init} ({record.get('frames', 0):,} frames there"
+              f"{'; a policy export: the critic starts fresh' if fresh_critic else ''})")
     config = PPOConfig.expert(total_frames=args.frames, frames_per_batch=args.envs * args.horizon, epochs=args.epochs,
                               minibatch=args.minibatch, lr=args.lr, seed=args.seed,
                               checkpoint_minutes=args.checkpoint_minutes)
@@ -780,6 +783,23 @@ def _add_render_parser(sub) -> None:
     p.set_defaults(func=_render)
 
 
+def _export_policy(args: argparse.Namespace) -> None:
+    from tasktokens.training.ppo import export_policy
+
+    out = export_policy(args.checkpoint, args.out)
+    print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB; {args.checkpoint}: "
+          f"{Path(args.checkpoint).stat().st_size / 2**20:.1f} MB)")
+
+
+def _add_export_policy_parser(sub) -> None:
+    """The `export-policy` command's flags."""
+    p = sub.add_parser("export-policy", help="a trained policy alone (no critic, optimiser or env state): "
+                                             "what eval, sweep and render load, a fifth of the checkpoint")
+    p.add_argument("checkpoint", help="a `tasktokens train` or `pretrain-expert` checkpoint")
+    p.add_argument("out", help="the policy file to write")
+    p.set_defaults(func=_export_policy)
+
+
 def _add_table_parser(sub) -> None:
     """The `table` command's flags."""
     p = sub.add_parser("table", help="the paper's table: task x method x seed cells at one frame budget, "
@@ -846,6 +866,7 @@ def main(argv: list[str] | None = None) -> None:
     _add_eval_parser(sub)
     _add_sweep_parser(sub)
     _add_render_parser(sub)
+    _add_export_policy_parser(sub)
     _add_table_parser(sub)
     _add_plot_parser(sub)
     _add_eval_tracking_parser(sub)

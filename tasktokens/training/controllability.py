@@ -18,6 +18,7 @@ trained), the figures a Task Token can only build on:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -192,6 +193,24 @@ def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int
     return float(np.mean(kls))
 
 
+def visited_states(checkpoint: str | Path | None, jc_task: str | None, bfm_path: str | Path | None, envs: int,
+                   steps: int):
+    """(actor, its BFM, every state of its evaluation rollout flattened to one batch): a `tasktokens
+    train` checkpoint's policy, or with jc_task instead the J.C.-only baseline, `envs` envs for
+    `steps` steps at the mean action: the states the token figures are measured at."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+
+    actor, task, method, priors = load_eval_policy(checkpoint, jc_task, bfm_path)
+    model = next(m for m in actor.modules() if isinstance(m, BehaviorFoundationModel))
+    env = make_eval_env(task, method, priors, envs)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        visited = env.rollout(steps, actor, break_when_any_done=False).reshape(-1)
+    env.close()
+    return actor, model, visited
+
+
 def token_reach(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], tokens: torch.Tensor,
                 norm_scales: tuple[float, ...] = (1.0, 3.0), steps: int = 60, seed: int = 0) -> dict[str, float]:
     """At the states `inputs` (the BFM's forward arguments, N rows) with the trained task tokens
@@ -223,3 +242,18 @@ def token_reach(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], t
         with torch.no_grad():
             out[f"reach_x{scale:g}"] = _rms(bfm(**inputs, extra_tokens=free) - none)
     return out
+
+
+def token_noise(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], sigma: float, num_tokens: int = 1,
+                seed: int = 0) -> tuple[float, torch.Tensor]:
+    """What exploring in token space would explore with at the states `inputs`: two independent
+    draws of task tokens with per-dimension sigma `sigma`; the RMS action difference between them
+    over sqrt(2), a per-draw spread on the scale of PPO's per-joint action sigma. Returns the
+    spread and the first draw (`token_reach` on it gives the draw against no token)."""
+    if not sigma > 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    generator = torch.Generator().manual_seed(seed)
+    shape = (inputs["observation"].shape[0], num_tokens, bfm.config.width)
+    a, b = (sigma * torch.randn(shape, generator=generator) for _ in range(2))
+    with torch.no_grad():
+        return _rms(bfm(**inputs, extra_tokens=a) - bfm(**inputs, extra_tokens=b)) / math.sqrt(2), a

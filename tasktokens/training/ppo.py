@@ -170,11 +170,33 @@ def read_training_checkpoint(path: str | Path) -> dict:
     return {**record, "format": CHECKPOINT_FORMAT}
 
 
+# What a policy needs to act, be evaluated and be traced to its run: a train_ppo checkpoint less
+# the critic, Adam's moments and the env state, which only resuming the training needs.
+POLICY_ENTRIES = ("format", "actor", "bfm_hashes", "frames", "config", "stats", "metadata", "seconds")
+
+
+def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
+    """Write `checkpoint`'s policy alone to `out` (a frozen BFM stays out, by its hash, as in the
+    checkpoint): evaluation, sweeps and renders load it as they load the checkpoint, and a new
+    expert can start from it (`--init`, with a fresh critic); training cannot resume from it."""
+    record = read_training_checkpoint(checkpoint)
+    if "actor" not in record:
+        raise ValueError(f"{checkpoint} holds no policy (no actor: a BFM or a distillation state?); export a "
+                         "`tasktokens train` or `pretrain-expert` checkpoint")
+    if Path(out).resolve() == Path(checkpoint).resolve():
+        raise ValueError(f"exporting {checkpoint} onto itself would drop its training state; give another path")
+    atomic_save({k: record[k] for k in POLICY_ENTRIES if k in record} | {"policy_only": True}, out)
+    return Path(out)
+
+
 def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimizer) -> tuple[int, dict, float | None]:
     """Load a checkpoint into the env's state (a task's curriculum, a transform's statistics), the
     networks and Adam's moments; returns its frame count, last statistics and training seconds so
     far (None: unknown). The learning rates stay the config's (Adam's saved state would restore the old ones)."""
     record = read_training_checkpoint(checkpoint)
+    if record.get("policy_only"):
+        raise ValueError(f"{checkpoint} is a policy export (export_policy): it holds no critic, optimiser or env "
+                         "state to resume from; resume from the run's own checkpoint.pt, or restart (--restart)")
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
         critic.load_state_dict(record["critic"])

@@ -76,10 +76,11 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     eval.json is of this budget, BFM and evaluation size; a failure is written to cell.json and
     returned; a cell another process holds is left to it (status "busy"). Its wall time is the
     training's over all sessions (from the checkpoint; None when an older checkpoint left it
-    unknown) plus this evaluation's."""
+    unknown) plus this evaluation's. A trained cell leaves policy.pt beside its checkpoint (the
+    policy alone, export_policy), which it is evaluated from and the OOD sweep reads."""
     from tasktokens.checkpoints import RunDirInUse
     from tasktokens.training.naturalness import NaturalnessReference
-    from tasktokens.training.ppo import whole_batches
+    from tasktokens.training.ppo import export_policy, whole_batches
     from tasktokens.training.task_eval import evaluate_task
     from tasktokens.training.task_tokens import load_eval_policy, make_eval_env, train_task
 
@@ -92,6 +93,8 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
                   "eval_envs": eval_envs}
         done = _read_json(run_dir / "eval.json")
         if all(done.get(k) == v for k, v in wanted.items()):
+            if (run_dir / "checkpoint.pt").exists() and not (run_dir / "policy.pt").exists():
+                export_policy(run_dir / "checkpoint.pt", run_dir / "policy.pt")  # a cell done before exports
             return done
         if cell.method != "jc_only":
             config = replace(config, ppo=replace(config.ppo, total_frames=frames))
@@ -102,7 +105,8 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
                                  f"{frames:,}: use another --root for a smaller budget")
             training_seconds = trained["run_seconds"]
         start = time.perf_counter()
-        checkpoint = None if cell.method == "jc_only" else run_dir / "checkpoint.pt"
+        checkpoint = None if cell.method == "jc_only" else export_policy(run_dir / "checkpoint.pt",
+                                                                          run_dir / "policy.pt")
         actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
         result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed),
                                naturalness=NaturalnessReference())

@@ -101,3 +101,25 @@ def test_the_token_reach_benchmark_runs_on_a_tiny_task_tokens_run(tiny_bfm_path,
     assert done.returncode == 0, done.stderr[-3000:]
     rows = [line for line in results.read_text().splitlines() if line.startswith("| ") and "checkpoint.pt" in line]
     assert rows and all(line.count(" | ") == 8 for line in rows)
+
+
+def test_token_noise_spread_grows_with_the_tokens_sigma(tiny_bfm_path):
+    bfm = load_bfm(tiny_bfm_path)
+    _, td = ctl.walking_states(bfm, 4, steps=3)
+    inputs = bfm_inputs(td)
+    small, tokens = ctl.token_noise(bfm, inputs, 0.01)
+    large, _ = ctl.token_noise(bfm, inputs, 10.0, seed=1)
+    assert tokens.shape == (4, 1, bfm.config.width) and tokens.std().item() == pytest.approx(0.01, rel=0.3)
+    assert 0 < small < large  # two draws of a tiny sigma are nearly the same token; of a large one, not
+    with pytest.raises(ValueError, match="sigma must be > 0"):
+        ctl.token_noise(bfm, inputs, 0.0)
+
+
+def test_the_token_noise_benchmark_writes_a_row_per_bfm_and_sigma(tiny_bfm_path, tmp_path):
+    results = tmp_path / "RESULTS.md"
+    done = subprocess.run([sys.executable, str(BENCHMARK.with_name("token_noise.py")), "--bfm", str(tiny_bfm_path),
+                           "--sigma", "0.5", "--sigma", "2", "--envs", "2", "--steps", "5", "--states", "8",
+                           "--results", str(results)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = [line for line in results.read_text().splitlines() if line.startswith("| ") and "tiny_bfm.pt" in line]
+    assert [row.split(" | ")[1] for row in rows] == ["0.5", "2"] and all(row.count(" | ") == 5 for row in rows)

@@ -125,7 +125,7 @@ def test_rollout_noise_ramps_in_from_its_start():
 
 def _loss_case(n: int = 8):
     torch.manual_seed(0)
-    student = BehaviorFoundationModel(TINY)
+    student = BehaviorFoundationModel(TINY).eval()  # its input normalisers fixed: every call sees the same inputs
     td = make_env("tracking", n, seed=0, priors="jc+text").reset()
     return student, DistillationLoss(student), bfm_inputs(td), unmasked_future(td), torch.zeros(n, TINY.action_size)
 

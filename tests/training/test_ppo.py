@@ -212,6 +212,10 @@ def test_cli_expert_warm_starts_and_holds_a_fixed_sigma(tmp_path, capsys, cli_fa
     assert 0 < step < 0.01  # trained on from the init: 16 Adam steps at lr 1e-4 away from it
     cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--frames", "192", *tiny],
               "trained with --fixed-log-std -2.5")
+    main(["export-policy", str(tmp_path / "a" / "checkpoint.pt"), str(tmp_path / "a_policy.pt")])
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "c"), "--frames", "64", "--init",
+          str(tmp_path / "a_policy.pt"), *tiny])  # from a policy export: its actor, a fresh critic
+    assert "the critic starts fresh" in capsys.readouterr().out
 
 
 def test_the_default_loss_is_the_configs(tmp_path, monkeypatch):

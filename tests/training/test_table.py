@@ -23,6 +23,10 @@ def test_a_cell_resumes_what_a_stopped_session_left_and_a_done_cell_is_skipped(t
     assert record["budget"] == 128 and record["windows"] >= 2 and 0 <= record["success_rate"] <= 1
     assert record["naturalness"] > 0
     assert load_checkpoint(run / "checkpoint.pt")["frames"] == 128  # it went on from 64, to the budget
+    policy = load_checkpoint(run / "policy.pt")  # the policy it was evaluated from, kept
+    assert policy["policy_only"] and policy["frames"] == 128 and "optimizer" not in policy
+    (run / "policy.pt").unlink()  # as a cell done before cells exported their policy
+    assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False) == record and (run / "policy.pt").exists()
     stamp = (run / "checkpoint.pt").stat().st_mtime_ns
     assert tb.run_cell(cell, tmp_path, 128, SMALL, eval_envs=2, progress=False) == record  # done: skipped
     assert (run / "checkpoint.pt").stat().st_mtime_ns == stamp

@@ -90,6 +90,30 @@ def test_a_checkpoint_rebuilds_its_policy_and_refuses_another_bfm(trained):
         load_policy(root / "bfm.pt")
 
 
+def test_an_exported_policy_acts_as_its_checkpoint_and_cannot_be_resumed(trained, tmp_path, capsys, cli_fails):
+    from tasktokens.envs import make_env
+    from tasktokens.training.ppo import export_policy
+
+    root, _ = trained
+    checkpoint = root / "run" / "checkpoint.pt"
+    main(["export-policy", str(checkpoint), str(tmp_path / "policy.pt")])
+    assert "wrote" in capsys.readouterr().out
+    assert (tmp_path / "policy.pt").stat().st_size < checkpoint.stat().st_size / 2  # no critic, no Adam moments
+    (full, meta), (exported, meta_exported) = load_policy(checkpoint), load_policy(tmp_path / "policy.pt")
+    assert meta_exported == meta
+    td = make_env("direction", 3, seed=1).reset()
+    assert torch.equal(full(td.clone())["loc"], exported(td.clone())["loc"])
+    with pytest.raises(ValueError, match="onto itself"):
+        export_policy(checkpoint, checkpoint)
+    with pytest.raises(ValueError, match="holds no policy"):
+        export_policy(root / "bfm.pt", tmp_path / "bfm_policy.pt")
+    (tmp_path / "resume").mkdir()
+    (tmp_path / "policy.pt").rename(tmp_path / "resume" / "checkpoint.pt")
+    with pytest.raises(ValueError, match="policy export"):
+        train_task("direction", "task_tokens", tmp_path / "resume", EVALUATED, bfm_path=root / "bfm.pt", progress=False)
+    cli_fails(["export-policy", str(root / "missing.pt"), str(tmp_path / "x.pt")], "no checkpoint at")
+
+
 def test_eval_policies_of_a_checkpoint_and_of_the_jc_baseline(trained):
     root, _ = trained
     checkpoint, bfm = root / "run" / "checkpoint.pt", root / "bfm.pt"
