@@ -51,6 +51,9 @@ def main() -> None:
     parser.add_argument("--log-std", type=float, nargs="+", default=[-4.0, -2.9], help="noise levels besides none")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--resync", action="store_true",
+                        help="a drifted episode goes on from the nearest library frame: count clips kept up (no fall) "
+                             "for the steps, not clips tracked whole")
     parser.add_argument("--results", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -65,7 +68,8 @@ def main() -> None:
         own = float(next(v for k, v in expert.state_dict().items() if k.endswith("log_std")).mean())
         cells = []
         for log_std in levels:
-            rows = ev.evaluate_tracking(noisy(ev.expert_policy(expert), log_std, args.seed), motion, args.steps)
+            rows = ev.evaluate_tracking(noisy(ev.expert_policy(expert), log_std, args.seed), motion, args.steps,
+                                        resync=args.resync)
             tracked = sum(r["success"] for r in rows)
             cells.append(f"{tracked}/{len(rows)} (median {int(np.median([r['steps'] for r in rows]))} steps)")
         lines.append(f"| `{path}` | exp({own:.2f}) | " + " | ".join(cells) + " |")
@@ -73,12 +77,14 @@ def main() -> None:
     table = "\n".join(lines)
     if args.results:
         command = ("python benchmarks/expert_noise.py " + " ".join(f"--expert {p}" for p in args.expert)
-                   + f" --steps {args.steps} --results {args.results}")
+                   + f" --steps {args.steps}{' --resync' if args.resync else ''} --results {args.results}")
+        rule = ("kept up = no fall, a drifted episode going on from the nearest library frame" if args.resync else
+                "tracked = whole clip within the drift bound")
         details = (f"clips {', '.join(args.clips)} and their mirrors, one tracking episode each from its start, "
-                   f"{args.steps} steps (or the clip's length); tracked = whole clip within the drift bound; "
-                   "the steps each clip lasted; 1 torch thread")
-        write_results(args.results, "expert_noise", "Stage-1 experts under action noise", command, details,
-                      time.perf_counter() - start, table)
+                   f"{args.steps} steps (or the clip's length); {rule}; the steps each clip lasted; 1 torch thread")
+        section = ("expert_noise_resync", "Stage-1 experts under action noise, resynced") if args.resync else (
+            "expert_noise", "Stage-1 experts under action noise")
+        write_results(args.results, *section, command, details, time.perf_counter() - start, table)
     print(table)
 
 

@@ -112,6 +112,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
+    env.base_env.task.resync = args.resync
     hidden = tuple(args.hidden)
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
     actor = make_tracking_expert(env, hidden, fixed_log_std=args.fixed_log_std)
@@ -137,7 +138,8 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
                               minibatch=args.minibatch, lr=args.lr, seed=args.seed,
                               checkpoint_minutes=args.checkpoint_minutes)
     result = train_ppo(env, actor, critic, config, args.run_dir, resume=resume,  # the checkpoint says its architecture
-                       metadata={"expert_hidden": list(hidden), "expert_fixed_log_std": args.fixed_log_std})
+                       metadata={"expert_hidden": list(hidden), "expert_fixed_log_std": args.fixed_log_std,
+                                 "expert_resync": args.resync})
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
@@ -637,6 +639,10 @@ def _add_pretrain_expert_parser(sub) -> None:
     p.add_argument("--fixed-log-std", type=float, default=None, metavar="LOG_STD",
                    help="hold the expert's exploration log-std here instead of learning it (-2.9: the noise a "
                         "BFM's students are rolled out under, which a learned sigma narrows below)")
+    p.add_argument("--resync", action="store_true",
+                   help="an episode that drifts goes on from the library frame nearest its pose instead of ending "
+                        "(it still ends on a fall): under held noise the expert then learns to stay up and carry "
+                        "on, not only to keep to the clip's exact path")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)

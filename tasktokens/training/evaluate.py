@@ -85,11 +85,15 @@ def expert_policy(expert) -> Policy:
     return act
 
 
-def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_steps: int = MAX_STEPS) -> list[dict]:
-    """One episode per clip from its start; per clip: success, mean error (cm), steps, length."""
+def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_steps: int = MAX_STEPS,
+                      resync: bool = False) -> list[dict]:
+    """One episode per clip from its start; per clip: success, mean error (cm), steps, length.
+    With `resync` a drifted episode goes on from the library frame nearest its pose (as in
+    distillation's rollouts) and success is only that it never ended on a fall or on leaving the
+    library's poses: a policy that stays up and carries on, not one that keeps to its clip."""
     motion = motion if motion is not None else MotionLibrary()
     n = motion.num_clips
-    task = TrackingTask(motion, drift=SUCCESS_DRIFT)
+    task = TrackingTask(motion, drift=SUCCESS_DRIFT, resync=resync)
     env = make_env(task, n, seed=0, priors="jc", motion=motion, max_episode_steps=max_steps,
                    terminate_on_fall=False)
     task.schedule = (np.arange(n), np.zeros(n))
@@ -116,8 +120,9 @@ def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_s
         if finished.all():
             break
     return [
-        {"clip": motion.names[i], "success": bool(survived[i] and steps[i] >= target_steps[i]),
-         "mean_error_cm": 100 * float(np.mean(errors[i])), "steps": int(steps[i]), "clip_steps": int(target_steps[i])}
+        {"clip": motion.names[i], "success": bool(survived[i] and (resync or steps[i] >= target_steps[i])),
+         "mean_error_cm": 100 * float(np.mean(errors[i])), "steps": int(steps[i]), "clip_steps": int(target_steps[i]),
+         "resyncs": int(task.resyncs[i])}
         for i in range(n)
     ]
 

@@ -188,6 +188,11 @@ def _convergence(rows: dict) -> None:
     if not tt or not tt["success"] or not tt["dirs"]:
         return
     level = CONVERGENCE_SHARE * tt["success"]
+    _, windows = read_runs(tt["dirs"], "eval_windows")
+    if windows.size and level < 1 / windows.min():
+        tt["convergence_note"] = (f"no convergence figure: 90% of Task Tokens' final success is below one window "
+                                  f"of the training curve's {windows.min():.0f}-window evaluations")
+        return  # every curve, an untrained one's too, 'reaches' a level below its resolution at once
     for row in rows.values():
         if not row["dirs"]:
             continue
@@ -210,7 +215,8 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     wall = "-" if row["wall_minutes"] is None else f"{row['wall_minutes']:.0f}"
     reached = "-" if row.get("frames_to_90") is None else f"{row['frames_to_90']:,.0f}"
     ratio = "-" if row.get("convergence_ratio") is None else f"{row['convergence_ratio']:.2f}"
-    notes = "; ".join(f"a seed died: {d}" for d in row["died"])
+    notes = "; ".join([f"a seed died: {d}" for d in row["died"]] + ([row["convergence_note"]]
+                                                                      if "convergence_note" in row else []))
     averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
     natural = "-" if row.get("naturalness") is None else f"{row['naturalness']:.3f}"
     return (f"| {LABELS[method]} | {row['bfm']} | {row['seeds']} | {_percent(row['success'], row['std'])} | "

@@ -33,6 +33,17 @@ def test_reference_following_policy_tracks_the_start_of_a_clip(two_clips):
     assert results[0]["success"] and results[0]["mean_error_cm"] < 10
 
 
+def test_a_resynced_evaluation_goes_on_past_a_drift_and_still_fails_a_fall(two_clips):
+    """Open-loop reference actions drift off the walk within a second: with resync the episode goes
+    on from the nearest library frame (longer, resyncs counted) until the humanoid falls, a failure."""
+    def reference(td):
+        return td["task", "ref_action"]
+
+    (plain, _), (synced, _) = (evaluate_tracking(reference, two_clips, 60, resync=r) for r in (False, True))
+    assert plain["resyncs"] == 0 and synced["resyncs"] > 0 and synced["steps"] > plain["steps"]
+    assert not synced["success"] and synced["steps"] < 60  # it fell: kept up it would have been a success
+
+
 def test_zero_shot_prompting_runs():
     assert isinstance(zero_shot_walk(BehaviorFoundationModel(TINY).eval(), steps=5, num_envs=2), float)
 

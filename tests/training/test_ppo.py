@@ -214,8 +214,9 @@ def test_cli_expert_warm_starts_and_holds_a_fixed_sigma(tmp_path, capsys, cli_fa
               "trained with --fixed-log-std -2.5")
     main(["export-policy", str(tmp_path / "a" / "checkpoint.pt"), str(tmp_path / "a_policy.pt")])
     main(["pretrain-expert", "--run-dir", str(tmp_path / "c"), "--frames", "64", "--init",
-          str(tmp_path / "a_policy.pt"), *tiny])  # from a policy export: its actor, a fresh critic
+          str(tmp_path / "a_policy.pt"), "--resync", *tiny])  # from a policy export: its actor, a fresh critic
     assert "the critic starts fresh" in capsys.readouterr().out
+    assert load_checkpoint(tmp_path / "c" / "checkpoint.pt")["metadata"]["expert_resync"] is True
 
 
 def test_the_default_loss_is_the_configs(tmp_path, monkeypatch):

@@ -92,6 +92,19 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     assert "| 400 | 2.00 |" in text and (tmp_path / "TABLE_strike_convergence.png").exists()
 
 
+def test_no_convergence_figure_when_task_tokens_final_success_is_below_the_curves_resolution(tmp_path):
+    _cell(tmp_path, "task_tokens", 0, 0.004, [(0, 0.0), (100, 0.0)])  # 0.4%: half a window of 128
+    _cell(tmp_path, "ppo", 0, 0.004, [(0, 0.0078), (100, 0.0)])  # an untrained policy's one window
+    for method in ("task_tokens", "ppo"):
+        (tb.Cell("strike", method, 0).run_dir(tmp_path) / "ppo" / "scalars" / "eval_windows.csv").write_text(
+            "0,128.0\n100,128.0\n")
+    table = tb.aggregate(tmp_path, tb.cells(["strike"], ["task_tokens", "ppo"], 1, 1), 400)["strike"]
+    assert table["ppo"].get("frames_to_90") is None and table["ppo"].get("convergence_ratio") is None
+    assert "below one window" in table["task_tokens"]["convergence_note"]
+    tb.write_table({"strike": table}, tmp_path / "TABLE.md", "tasktokens table", "tiny")
+    assert "no convergence figure" in (tmp_path / "TABLE.md").read_text()
+
+
 def test_cells_give_task_tokens_and_ppo_more_seeds():
     cells = tb.cells(["reach"], ["task_tokens", "ppo", "finetune", "jc_only"], 3, 1)
     assert [(c.method, c.seed) for c in cells] == [("task_tokens", 0), ("task_tokens", 1), ("task_tokens", 2),
