@@ -30,15 +30,30 @@ from tasktokens.training.controllability import motion_v2_dir
 CLIPS = ["walk", "walk_x0.7", "walk_x1.3", "turn_left0", "walk_then_faster", "walk_then_arc4"]
 
 
-def noisy(policy: ev.Policy, log_std: float | None, seed: int) -> ev.Policy:
-    """`policy` with Gaussian noise of std exp(log_std) added to its action (None: unchanged)."""
+LEGS = ("hip", "knee", "ankle")
+# Which actuators the noise goes on (by name): all of them as PPO samples it, or one group alone, to
+# see which joints the humanoid's balance cannot take noise on.
+JOINT_GROUPS = {
+    "all": lambda name: True,
+    "legs": lambda name: any(k in name for k in LEGS),
+    "hips": lambda name: "hip" in name,
+    "knees": lambda name: "knee" in name,
+    "ankles": lambda name: "ankle" in name,
+    "upper": lambda name: not any(k in name for k in LEGS),
+}
+
+
+def noisy(policy: ev.Policy, log_std: float | None, seed: int, mask: torch.Tensor | None = None) -> ev.Policy:
+    """`policy` with Gaussian noise of std exp(log_std) added to its action (None: unchanged), on
+    the actuators where `mask` is 1 (None: all)."""
     if log_std is None:
         return policy
     generator, sigma = torch.Generator().manual_seed(seed), float(np.exp(log_std))
 
     def act(td):
         action = policy(td)
-        return action + sigma * torch.randn(action.shape, generator=generator)
+        noise = sigma * torch.randn(action.shape, generator=generator)
+        return action + (noise if mask is None else noise * mask)
 
     return act
 
@@ -51,6 +66,8 @@ def main() -> None:
     parser.add_argument("--log-std", type=float, nargs="+", default=[-4.0, -2.9], help="noise levels besides none")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--noise-on", nargs="+", default=["all"], choices=sorted(JOINT_GROUPS),
+                        help="the actuator groups the noise goes on, one row each (default: all, as PPO samples it)")
     parser.add_argument("--resync", action="store_true",
                         help="a drifted episode goes on from the nearest library frame: count clips kept up (no fall) "
                              "for the steps, not clips tracked whole")
@@ -62,23 +79,29 @@ def main() -> None:
     env = make_env("tracking", 1, motion=motion)
     levels = [None, *args.log_std]
     header = " | ".join("mean action" if s is None else f"sigma exp({s:g})" for s in levels)
-    lines = [f"| expert | its sigma | {header} |", "|---|---|" + "---|" * len(levels)]
+    lines = [f"| expert | its sigma | noise on | {header} |", "|---|---|---|" + "---|" * len(levels)]
+    actuators = [env.base_env.model.actuator(i).name for i in range(env.base_env.model.nu)]
     for path in args.expert:
         expert = load_tracking_expert(load_checkpoint(path), env)
         own = float(next(v for k, v in expert.state_dict().items() if k.endswith("log_std")).mean())
-        cells = []
-        for log_std in levels:
-            rows = ev.evaluate_tracking(noisy(ev.expert_policy(expert), log_std, args.seed), motion, args.steps,
-                                        resync=args.resync)
-            tracked = sum(r["success"] for r in rows)
-            cells.append(f"{tracked}/{len(rows)} (median {int(np.median([r['steps'] for r in rows]))} steps)")
-        lines.append(f"| `{path}` | exp({own:.2f}) | " + " | ".join(cells) + " |")
-        print(lines[-1], flush=True)
+        for group in args.noise_on:
+            mask = torch.tensor([float(JOINT_GROUPS[group](name)) for name in actuators])
+            cells = []
+            for log_std in levels:
+                rows = ev.evaluate_tracking(noisy(ev.expert_policy(expert), log_std, args.seed, mask), motion,
+                                            args.steps, resync=args.resync)
+                tracked = sum(r["success"] for r in rows)
+                cells.append(f"{tracked}/{len(rows)} (median {int(np.median([r['steps'] for r in rows]))} steps)")
+            lines.append(f"| `{path}` | exp({own:.2f}) | {group} ({int(mask.sum())}) | " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
     table = "\n".join(lines)
     if args.results:
         command = ("python benchmarks/expert_noise.py " + " ".join(f"--expert {p}" for p in args.expert)
+                   + (f" --clips {' '.join(args.clips)}" if args.clips != CLIPS else "")
+                   + (f" --noise-on {' '.join(args.noise_on)}" if args.noise_on != ["all"] else "")
+                   + f" --log-std {' '.join(f'{x:g}' for x in args.log_std)}"
                    + f" --steps {args.steps}{' --resync' if args.resync else ''} --results {args.results}")
-        rule = ("kept up = no fall, a drifted episode going on from the nearest library frame" if args.resync else
+        rule = ("kept up = a drifted episode goes on from the nearest library frame and never ends, on a fall or on no frame within the drift bound" if args.resync else
                 "tracked = whole clip within the drift bound")
         details = (f"clips {', '.join(args.clips)} and their mirrors, one tracking episode each from its start, "
                    f"{args.steps} steps (or the clip's length); {rule}; the steps each clip lasted; 1 torch thread")
