@@ -69,8 +69,8 @@ def main() -> None:
     parser.add_argument("--noise-on", nargs="+", default=["all"], choices=sorted(JOINT_GROUPS),
                         help="the actuator groups the noise goes on, one row each (default: all, as PPO samples it)")
     parser.add_argument("--resync", action="store_true",
-                        help="a drifted episode goes on from the nearest library frame: count clips kept up (no fall) "
-                             "for the steps, not clips tracked whole")
+                        help="a drifted episode goes on from the nearest library frame: count clips kept going (no "
+                             "fall, a library pose always near) for the steps, not clips tracked whole")
     parser.add_argument("--results", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -101,8 +101,8 @@ def main() -> None:
                    + (f" --noise-on {' '.join(args.noise_on)}" if args.noise_on != ["all"] else "")
                    + f" --log-std {' '.join(f'{x:g}' for x in args.log_std)}"
                    + f" --steps {args.steps}{' --resync' if args.resync else ''} --results {args.results}")
-        rule = ("kept up = a drifted episode goes on from the nearest library frame and never ends, on a fall or on no frame within the drift bound" if args.resync else
-                "tracked = whole clip within the drift bound")
+        rule = ("kept up = a drifted episode goes on from the nearest library frame and never ends, on a fall or "
+                "on no frame within the drift bound" if args.resync else "tracked = whole clip within the drift bound")
         details = (f"clips {', '.join(args.clips)} and their mirrors, one tracking episode each from its start, "
                    f"{args.steps} steps (or the clip's length); {rule}; the steps each clip lasted; 1 torch thread")
         section = ("expert_noise_resync", "Stage-1 experts under action noise, resynced") if args.resync else (

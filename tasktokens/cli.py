@@ -641,8 +641,8 @@ def _add_pretrain_expert_parser(sub) -> None:
                         "BFM's students are rolled out under, which a learned sigma narrows below)")
     p.add_argument("--resync", action="store_true",
                    help="an episode that drifts goes on from the library frame nearest its pose instead of ending "
-                        "(it still ends on a fall): under held noise the expert then learns to stay up and carry "
-                        "on, not only to keep to the clip's exact path")
+                        "(it still ends on a fall, or when no frame is that near): under held noise the expert then "
+                        "learns to stay up and carry on, not only to keep to the clip's exact path")
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
