@@ -21,7 +21,7 @@ import torch
 
 from tasktokens.bench import SHIPPED, bfm_label, bfm_path, write_results
 from tasktokens.modules.bfm import bfm_inputs
-from tasktokens.training.controllability import token_noise, token_reach, visited_states
+from tasktokens.training.controllability import spread_index, token_noise, token_reach, visited_states
 
 SIGMAS = (0.1, 0.3, 1.0, 3.0)
 
@@ -29,7 +29,7 @@ SIGMAS = (0.1, 0.3, 1.0, 3.0)
 def jc_states(task: str, bfm: str | None, envs: int, steps: int, states: int):
     """(BFM, its forward arguments at `states` of the J.C.-only rollout's visited states)."""
     _, model, visited = visited_states(None, task, bfm, envs, steps)
-    index = torch.linspace(0, len(visited) - 1, min(states, len(visited))).long()
+    index = spread_index(len(visited), states)
     return model, {k: v[index] for k, v in bfm_inputs(visited).items()}
 
 

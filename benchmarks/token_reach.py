@@ -22,7 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 from tasktokens import keys
 from tasktokens.bench import SHIPPED, bfm_path, write_results
 from tasktokens.modules.bfm import bfm_inputs
-from tasktokens.training.controllability import token_reach, visited_states
+from tasktokens.training.controllability import spread_index, token_reach, visited_states
 from tasktokens.training.ppo import read_training_checkpoint
 
 MAX_STATES = 1500
@@ -42,7 +42,7 @@ def policy_reach(checkpoint: str, bfm: str | None, envs: int, steps: int) -> dic
         index = torch.nonzero(rows).flatten()
         if not len(index):
             continue
-        index = index[torch.linspace(0, len(index) - 1, min(MAX_STATES, len(index))).long()]
+        index = index[spread_index(len(index), MAX_STATES)]
         with torch.no_grad():
             tokens = encoder(visited[index].clone()).get(keys.TASK_TOKENS)
         figures = token_reach(model, {k: v[index] for k, v in inputs.items()}, tokens)

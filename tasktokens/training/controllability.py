@@ -211,6 +211,12 @@ def visited_states(checkpoint: str | Path | None, jc_task: str | None, bfm_path:
     return actor, model, visited
 
 
+def spread_index(count: int, most: int) -> torch.Tensor:
+    """At most `most` indices into `count` rows, evenly spaced from the first to the last: a
+    subsample of a rollout's visited states that covers all of its steps."""
+    return torch.linspace(0, count - 1, min(most, count)).long()
+
+
 def token_reach(bfm: BehaviorFoundationModel, inputs: dict[str, torch.Tensor], tokens: torch.Tensor,
                 norm_scales: tuple[float, ...] = (1.0, 3.0), steps: int = 60, seed: int = 0) -> dict[str, float]:
     """At the states `inputs` (the BFM's forward arguments, N rows) with the trained task tokens

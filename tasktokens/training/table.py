@@ -215,8 +215,7 @@ def _row(method: str, row: dict, paper: tuple[float, float | None] | None) -> st
     wall = "-" if row["wall_minutes"] is None else f"{row['wall_minutes']:.0f}"
     reached = "-" if row.get("frames_to_90") is None else f"{row['frames_to_90']:,.0f}"
     ratio = "-" if row.get("convergence_ratio") is None else f"{row['convergence_ratio']:.2f}"
-    notes = "; ".join([f"a seed died: {d}" for d in row["died"]] + ([row["convergence_note"]]
-                                                                      if "convergence_note" in row else []))
+    notes = "; ".join([*(f"a seed died: {d}" for d in row["died"]), *filter(None, [row.get("convergence_note")])])
     averaged = "-" if row.get("success_1s") is None else _percent(row["success_1s"], row["std_1s"])
     natural = "-" if row.get("naturalness") is None else f"{row['naturalness']:.3f}"
     return (f"| {LABELS[method]} | {row['bfm']} | {row['seeds']} | {_percent(row['success'], row['std'])} | "
