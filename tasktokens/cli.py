@@ -557,10 +557,6 @@ def _table(args: argparse.Namespace) -> None:
     _stop_on_sigterm()
     _set_threads(args.threads)
     root, out = Path(args.root), Path(args.out)
-    command = (f"tasktokens table --tasks {','.join(args.tasks)} --methods {','.join(args.methods)} --seeds {args.seeds} "
-               f"--other-seeds {args.other_seeds} --frames {args.frames} --eval-envs {args.eval_envs} --root {args.root} "
-               f"--out {args.out}"
-               + (f" --bfm {args.bfm}" if args.bfm else ""))
     cells = tb.cells(args.tasks, args.methods, args.seeds, args.other_seeds)
     if not args.aggregate_only:
         if args.nice:
@@ -571,7 +567,9 @@ def _table(args: argparse.Namespace) -> None:
             state = (f"success {result['success_rate']:.1%} over {result['windows']:.0f} windows"
                      if "success_rate" in result else f"{result.get('status')}: {result.get('error')}")
             print(f"    {state}", flush=True)
-    table = tb.aggregate(root, cells, args.frames)
+    shown = tb.table_cells(root, args.tasks)
+    table = tb.aggregate(root, shown, args.frames)
+    command = tb.table_command(shown, args.frames, args.eval_envs, args.root, args.out, args.bfm)
     tb.write_table(table, out, command, args.bfm or "the shipped one")
     print(f"wrote {out}")
 
@@ -821,7 +819,8 @@ def _add_table_parser(sub) -> None:
     p.add_argument("--out", default="reference_runs/TABLE.md")
     p.add_argument("--nice", type=NON_NEGATIVE, default=10, help="lower the process's priority by this much (0: not)")
     p.add_argument("--threads", type=NON_NEGATIVE, default=0, help=THREADS_HELP)
-    p.add_argument("--aggregate-only", action="store_true", help="only read the cells done so far and write the table")
+    p.add_argument("--aggregate-only", action="store_true", help="only read the cells done so far and write the table "
+                   "(every run writes all the cells under --root, not only the asked ones)")
     p.set_defaults(func=_table)
 
 

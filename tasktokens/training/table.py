@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasktokens.names import EVAL_METHODS
+from tasktokens.names import EVAL_METHODS, TRAINABLE_TASKS
 from tasktokens.training.plots import plot_runs, read_runs
 
 LABELS = {"task_tokens": "Task Tokens (+J.C.)", "ppo": "PPO from scratch", "finetune": "full fine-tune",
@@ -55,6 +55,30 @@ def cells(tasks: list[str], methods: list[str], seeds: int, other_seeds: int) ->
         raise ValueError(f"unknown methods {unknown}; the table's are {EVAL_METHODS}")
     return [Cell(t, m, s) for t in tasks for m in methods
             for s in range(seeds if m in ("task_tokens", "ppo") else other_seeds)]
+
+
+def table_cells(root: Path, tasks: list[str]) -> list[Cell]:
+    """The cells TABLE.md shows, in table order (task, method, seed): every cell with a run directory
+    under `root` (root/task/method/seed<k>), and seed 0 of every method of each of `tasks` and of the
+    tasks found, so that a method not run yet shows as a row without figures. A run of one task or
+    method then rewrites the whole table, not a table of its own cells alone."""
+    found = {Cell(d.parent.parent.name, d.parent.name, int(d.name[len("seed"):]))
+             for d in Path(root).glob("*/*/seed*") if d.is_dir() and d.name[len("seed"):].isdigit()
+             and d.parent.parent.name in TRAINABLE_TASKS and d.parent.name in EVAL_METHODS}
+    grid = {Cell(t, m, 0) for t in {*tasks, *(c.task for c in found)} for m in EVAL_METHODS}
+    return sorted(found | grid, key=lambda c: (TRAINABLE_TASKS.index(c.task), EVAL_METHODS.index(c.method), c.seed))
+
+
+def table_command(cells_: list[Cell], frames: int, eval_envs: int, root: str, out: str, bfm: str | None) -> str:
+    """The `tasktokens table` command that runs (or skips, when done) every one of `cells_`."""
+    def seeds(methods: tuple[str, ...]) -> int:
+        return 1 + max((c.seed for c in cells_ if c.method in methods), default=0)
+
+    tasks = ",".join(dict.fromkeys(c.task for c in cells_))
+    methods = ",".join(dict.fromkeys(c.method for c in cells_))
+    return (f"tasktokens table --tasks {tasks} --methods {methods} --seeds {seeds(('task_tokens', 'ppo'))} "
+            f"--other-seeds {seeds(('finetune', 'jc_only'))} --frames {frames} --eval-envs {eval_envs} "
+            f"--root {root} --out {out}" + (f" --bfm {bfm}" if bfm else ""))
 
 
 def _read_json(path: Path) -> dict:

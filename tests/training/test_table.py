@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from tasktokens.checkpoints import load_checkpoint
+from tasktokens.names import EVAL_METHODS, TRAINABLE_TASKS
 from tasktokens.training import table as tb
 from tasktokens.training.ppo import PPOConfig
 from tasktokens.training.task_tokens import TaskTokensConfig, train_task
@@ -111,3 +112,18 @@ def test_cells_give_task_tokens_and_ppo_more_seeds():
                                                     ("ppo", 0), ("ppo", 1), ("ppo", 2), ("finetune", 0), ("jc_only", 0)]
     with pytest.raises(ValueError, match="unknown methods"):
         tb.cells(["reach"], ["amp"], 1, 1)
+
+
+def test_the_table_shows_every_cell_under_its_root_not_only_the_asked_ones(tmp_path):
+    for task, method, seed in [("strike", "task_tokens", 1), ("direction", "ppo", 2)]:
+        tb.Cell(task, method, seed).run_dir(tmp_path).mkdir(parents=True)
+    (tmp_path / "strike" / "ppo" / "seed_old").mkdir(parents=True)  # not a cell: ignored
+    (tmp_path / "steering_ood" / "ppo" / "seed0").mkdir(parents=True)  # not a task: ignored
+    shown = tb.table_cells(tmp_path, ["reach"])
+    grid = [(t, m, 0) for t in ("direction", "reach", "strike") for m in EVAL_METHODS]  # every method: a row
+    assert [(c.task, c.method, c.seed) for c in shown] == sorted(
+        grid + [("strike", "task_tokens", 1), ("direction", "ppo", 1 + 1)],
+        key=lambda c: (TRAINABLE_TASKS.index(c[0]), EVAL_METHODS.index(c[1]), c[2]))
+    assert tb.table_command(shown, 400, 256, "R", "T.md", None) == (
+        f"tasktokens table --tasks direction,reach,strike --methods {','.join(EVAL_METHODS)} --seeds 3 "
+        "--other-seeds 1 --frames 400 --eval-envs 256 --root R --out T.md")
