@@ -209,7 +209,10 @@ def aggregate(root: Path, cells_: list[Cell], frames: int | None = None) -> dict
 def _convergence(rows: dict) -> None:
     """Each method's frames to 90% of Task Tokens' final success, and their ratio to Task Tokens'."""
     tt = rows.get("task_tokens")
-    if not tt or not tt["success"] or not tt["dirs"]:
+    if not tt or not tt["dirs"]:
+        return
+    if not tt["success"]:
+        tt["convergence_note"] = "no convergence figure: Task Tokens' final success is 0"
         return
     level = CONVERGENCE_SHARE * tt["success"]
     _, windows = read_runs(tt["dirs"], "eval_windows")

@@ -93,7 +93,7 @@ def test_the_aggregate_and_the_convergence_ratio_on_hand_made_cells(tmp_path):
     assert "| 400 | 2.00 |" in text and (tmp_path / "TABLE_strike_convergence.png").exists()
 
 
-def test_no_convergence_figure_when_task_tokens_final_success_is_below_the_curves_resolution(tmp_path):
+def test_no_convergence_figure_when_task_tokens_final_success_is_below_the_curves_resolution_or_zero(tmp_path):
     _cell(tmp_path, "task_tokens", 0, 0.004, [(0, 0.0), (100, 0.0)])  # 0.4%: half a window of 128
     _cell(tmp_path, "ppo", 0, 0.004, [(0, 0.0078), (100, 0.0)])  # an untrained policy's one window
     for method in ("task_tokens", "ppo"):
@@ -104,6 +104,10 @@ def test_no_convergence_figure_when_task_tokens_final_success_is_below_the_curve
     assert "below one window" in table["task_tokens"]["convergence_note"]
     tb.write_table({"strike": table}, tmp_path / "TABLE.md", "tasktokens table", "tiny")
     assert "no convergence figure" in (tmp_path / "TABLE.md").read_text()
+    (tb.Cell("strike", "task_tokens", 0).run_dir(tmp_path) / "eval.json").write_text(json.dumps(
+        {"success_rate": 0.0, "windows": 256.0, "fall_rate": 0.1, "budget": 400, "wall_seconds": 600.0}))
+    table = tb.aggregate(tmp_path, tb.cells(["strike"], ["task_tokens", "ppo"], 1, 1), 400)["strike"]
+    assert "final success is 0" in table["task_tokens"]["convergence_note"] and "frames_to_90" not in table["ppo"]
 
 
 def test_cells_give_task_tokens_and_ppo_more_seeds():
