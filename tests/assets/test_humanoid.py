@@ -95,3 +95,21 @@ def test_the_arena_is_small_and_ample():
         data.ctrl[:] = rng.uniform(-3, 3, model.nu)
         mujoco.mj_step(model, data)
     assert data.maxuse_arena < model.narena / 10
+
+
+def test_the_action_torque_benchmark_scales_amps_joints_by_our_own_rule(model):
+    """benchmarks/action_torque.py compares torque per action unit only if AMP's joints are scaled
+    as ours are: its rule, applied to our limits, must give our action scale."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "action_torque.py"
+    spec = importlib.util.spec_from_file_location("action_torque", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    _, scales = action_offset_scale(model)
+    for a in range(model.nu):
+        joint = model.actuator_trnid[a, 0]
+        limits = tuple(math.degrees(x) for x in model.jnt_range[joint])
+        assert bench.amp_scale(model.joint(joint).name, limits) == pytest.approx(scales[a])
+    assert bench.torque_table().count("\n") == len(bench.AMP) + 1  # a row for every AMP joint of ours
