@@ -35,6 +35,7 @@ PAPER = {
     "strike": {"task_tokens": (76.61, 3.49), "finetune": (83.07, 5.71), "ppo": (81.36, 1.41)},
 }
 EVAL_WINDOWS = 256
+SEEDED_METHODS = ("task_tokens", "ppo")  # the methods of `--seeds`; the others have `--other-seeds`
 CONVERGENCE_SHARE = 0.9
 
 
@@ -54,7 +55,7 @@ def cells(tasks: list[str], methods: list[str], seeds: int, other_seeds: int) ->
     if unknown:
         raise ValueError(f"unknown methods {unknown}; the table's are {EVAL_METHODS}")
     return [Cell(t, m, s) for t in tasks for m in methods
-            for s in range(seeds if m in ("task_tokens", "ppo") else other_seeds)]
+            for s in range(seeds if m in SEEDED_METHODS else other_seeds)]
 
 
 def table_cells(root: Path, tasks: list[str]) -> list[Cell]:
@@ -71,13 +72,13 @@ def table_cells(root: Path, tasks: list[str]) -> list[Cell]:
 
 def table_command(cells_: list[Cell], frames: int, eval_envs: int, root: str, out: str, bfm: str | None) -> str:
     """The `tasktokens table` command that runs (or skips, when done) every one of `cells_`."""
-    def seeds(methods: tuple[str, ...]) -> int:
-        return 1 + max((c.seed for c in cells_ if c.method in methods), default=0)
+    def seeds(seeded: bool) -> int:
+        return 1 + max((c.seed for c in cells_ if (c.method in SEEDED_METHODS) == seeded), default=0)
 
     tasks = ",".join(dict.fromkeys(c.task for c in cells_))
     methods = ",".join(dict.fromkeys(c.method for c in cells_))
-    return (f"tasktokens table --tasks {tasks} --methods {methods} --seeds {seeds(('task_tokens', 'ppo'))} "
-            f"--other-seeds {seeds(('finetune', 'jc_only'))} --frames {frames} --eval-envs {eval_envs} "
+    return (f"tasktokens table --tasks {tasks} --methods {methods} --seeds {seeds(True)} "
+            f"--other-seeds {seeds(False)} --frames {frames} --eval-envs {eval_envs} "
             f"--root {root} --out {out}" + (f" --bfm {bfm}" if bfm else ""))
 
 
