@@ -105,8 +105,10 @@ def main() -> None:
                 "on no frame within the drift bound" if args.resync else "tracked = whole clip within the drift bound")
         details = (f"clips {', '.join(args.clips)} and their mirrors, one tracking episode each from its start, "
                    f"{args.steps} steps (or the clip's length); {rule}; the steps each clip lasted; 1 torch thread")
-        section = ("expert_noise_resync", "Stage-1 experts under action noise, resynced") if args.resync else (
-            "expert_noise", "Stage-1 experts under action noise")
+        grouped = args.noise_on != ["all"]  # another question than the noise as PPO samples it: its own section
+        section = ("expert_noise" + ("_groups" if grouped else "") + ("_resync" if args.resync else ""),
+                   "Stage-1 experts under action noise" + (", one joint group at a time" if grouped else "")
+                   + (", resynced" if args.resync else ""))
         write_results(args.results, *section, command, details, time.perf_counter() - start, table)
     print(table)
 
