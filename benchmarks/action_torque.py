@@ -18,7 +18,7 @@ import time
 
 import mujoco
 
-from tasktokens.assets.humanoid import TRIPLET_SUFFIXES, action_offset_scale, humanoid_model
+from tasktokens.assets.humanoid import action_offset_scale, hinge_offset_scale, humanoid_model
 from tasktokens.bench import write_results
 
 # joint: (range in degrees, stiffness) of AMP's humanoid
@@ -33,14 +33,6 @@ AMP = {
 }
 
 
-def amp_scale(name: str, range_deg: tuple[float, float]) -> float:
-    """The action scale of an AMP joint by the rule `action_offset_scale` applies to ours."""
-    lo, hi = (math.radians(a) for a in range_deg)
-    if name.endswith(TRIPLET_SUFFIXES):
-        return min(1.2 * max(abs(lo), abs(hi)), math.pi)
-    return 0.7 * (hi - lo)
-
-
 def torque_table() -> str:
     model = humanoid_model()
     _, scales = action_offset_scale(model)
@@ -51,7 +43,7 @@ def torque_table() -> str:
             continue
         ours = float(model.actuator_gainprm[a, 0]) * scales[a]
         range_deg, kp = AMP[name]
-        theirs = kp * amp_scale(name, range_deg)
+        theirs = kp * hinge_offset_scale(name, *(math.radians(x) for x in range_deg))[1]
         ratio = ours / theirs
         lines.append(f"| {name} | {ours:.0f} | {theirs:.0f} | {ratio:.1f} | exp({-2.9 + math.log(ratio):.1f}) |")
     return "\n".join(lines)

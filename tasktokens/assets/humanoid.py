@@ -216,18 +216,16 @@ def action_offset_scale(model: mujoco.MjModel) -> tuple[list[float], list[float]
     Triplet hinges: offset 0, scale min(1.2 * max|limit|, pi). Single hinges (knees, elbows):
     offset the middle of the range, scale 0.7 * its width.
     """
-    offsets, scales = [], []
-    for a in range(model.nu):
-        j = model.actuator_trnid[a, 0]
-        lo, hi = model.jnt_range[j]
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if name.endswith(TRIPLET_SUFFIXES):
-            offsets.append(0.0)
-            scales.append(min(1.2 * max(abs(lo), abs(hi)), math.pi))
-        else:
-            offsets.append(0.5 * (lo + hi))
-            scales.append(0.7 * (hi - lo))
-    return offsets, scales
+    pairs = [hinge_offset_scale(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j), *model.jnt_range[j])
+             for j in model.actuator_trnid[:, 0]]
+    return [o for o, _ in pairs], [s for _, s in pairs]
+
+
+def hinge_offset_scale(name: str, lo: float, hi: float) -> tuple[float, float]:
+    """One hinge's (offset, scale) by the rule of `action_offset_scale`, from its limits (rad)."""
+    if name.endswith(TRIPLET_SUFFIXES):
+        return 0.0, min(1.2 * max(abs(lo), abs(hi)), math.pi)
+    return 0.5 * (lo + hi), 0.7 * (hi - lo)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ from tasktokens.assets.humanoid import (
     STAND_HEIGHT,
     TIMESTEP,
     action_offset_scale,
+    hinge_offset_scale,
     humanoid_model,
     humanoid_spec,
     humanoid_xml,
@@ -99,7 +100,7 @@ def test_the_arena_is_small_and_ample():
 
 def test_the_action_torque_benchmark_scales_amps_joints_by_our_own_rule(model):
     """benchmarks/action_torque.py compares torque per action unit only if AMP's joints are scaled
-    as ours are: its rule, applied to our limits, must give our action scale."""
+    as ours are: by `hinge_offset_scale`, the rule `action_offset_scale` applies to our limits."""
     import importlib.util
     from pathlib import Path
 
@@ -110,6 +111,8 @@ def test_the_action_torque_benchmark_scales_amps_joints_by_our_own_rule(model):
     _, scales = action_offset_scale(model)
     for a in range(model.nu):
         joint = model.actuator_trnid[a, 0]
-        limits = tuple(math.degrees(x) for x in model.jnt_range[joint])
-        assert bench.amp_scale(model.joint(joint).name, limits) == pytest.approx(scales[a])
-    assert bench.torque_table().count("\n") == len(bench.AMP) + 1  # a row for every AMP joint of ours
+        assert hinge_offset_scale(model.joint(joint).name, *model.jnt_range[joint])[1] == pytest.approx(scales[a])
+    table = bench.torque_table()
+    assert table.count("\n") == len(bench.AMP) + 1  # a row for every AMP joint of ours
+    # AMP's right hip x: 500 x 1.2 x 100 deg of ours against 300 x 1.2 x 60 deg
+    assert f"| right_hip_x | {500 * 1.2 * math.radians(100):.0f} | {300 * 1.2 * math.radians(60):.0f} |" in table
