@@ -8,6 +8,8 @@ humanoid (IsaacGymEnvs `assets/mjcf/amp_humanoid.xml`: the DeepMimic skeleton, i
 trained with the sigma fixed at exp(-2.9)) has other gains and narrower limits; its figures below
 are facts read from that file (right side, degrees; joint stiffness, which Isaac Gym's PD drive uses).
 The ratio's log is how much stronger the same sigma is here: exp(-2.9) here is AMP's exp(-2.9 + ln ratio).
+One column group per actuation of ours (assets/humanoid.py): "deepmimic", every shipped checkpoint's,
+and "amp", AMP's gains on the action scale the motion set needs.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import time
 
 import mujoco
 
-from tasktokens.assets.humanoid import action_offset_scale, hinge_offset_scale, humanoid_model
+from tasktokens.assets.humanoid import ACTUATIONS, action_offset_scale, hinge_offset_scale, humanoid_model
 from tasktokens.bench import write_results
 
 # joint: (range in degrees, stiffness) of AMP's humanoid
@@ -33,19 +35,31 @@ AMP = {
 }
 
 
+def torque_per_action(actuation: str) -> dict[str, float]:
+    """kp x scale (N m per unit of action) of each of our right-side hinges that AMP's humanoid has."""
+    model = humanoid_model(actuation)
+    _, scales = action_offset_scale(model, actuation)
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in model.actuator_trnid[:, 0]]
+    return {n: float(model.actuator_gainprm[a, 0]) * scales[a] for a, n in enumerate(names) if n in AMP}
+
+
+def amp_torque_per_action(name: str) -> float:
+    range_deg, kp = AMP[name]
+    return kp * hinge_offset_scale(name, *(math.radians(x) for x in range_deg))[1]
+
+
 def torque_table() -> str:
-    model = humanoid_model()
-    _, scales = action_offset_scale(model)
-    lines = ["| joint | ours: kp x scale (N m) | AMP's | ratio | exp(-2.9) here is AMP's |", "|---|---|---|---|---|"]
-    for a in range(model.nu):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, model.actuator_trnid[a, 0])
-        if name not in AMP:
-            continue
-        ours = float(model.actuator_gainprm[a, 0]) * scales[a]
-        range_deg, kp = AMP[name]
-        theirs = kp * hinge_offset_scale(name, *(math.radians(x) for x in range_deg))[1]
-        ratio = ours / theirs
-        lines.append(f"| {name} | {ours:.0f} | {theirs:.0f} | {ratio:.1f} | exp({-2.9 + math.log(ratio):.1f}) |")
+    """One row per joint: each of our actuations' torque per unit of action, AMP's, and the ratios."""
+    ours = {name: torque_per_action(name) for name in ACTUATIONS}
+    header = " | ".join(f"{a}: kp x scale (N m) | ratio | exp(-2.9) is AMP's" for a in ours)
+    lines = [f"| joint | AMP's (N m) | {header} |", "|---|---|" + "---|---|---|" * len(ours)]
+    for name in AMP:
+        theirs = amp_torque_per_action(name)
+        cells = []
+        for per_joint in ours.values():
+            ratio = per_joint[name] / theirs
+            cells.append(f"{per_joint[name]:.0f} | {ratio:.1f} | exp({-2.9 + math.log(ratio):.1f})")
+        lines.append(f"| {name} | {theirs:.0f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -60,7 +74,7 @@ def main() -> None:
         write_results(args.results, "action_torque", "Torque per unit of action, ours against AMP's humanoid",
                       f"python benchmarks/action_torque.py --results {args.results}",
                       "right-side joints; AMP's stiffness and limits from IsaacGymEnvs' amp_humanoid.xml (module doc); "
-                      "ours from tasktokens/assets/humanoid.py", time.perf_counter() - start, table)
+                      "ours from tasktokens/assets/humanoid.py, one column group per actuation", time.perf_counter() - start, table)
 
 
 if __name__ == "__main__":

@@ -93,7 +93,8 @@ def rows_for(bfm, args, motion: MotionLibrary) -> list[tuple[str, str, str, bool
     gain = ctl.latent_gain(bfm, td, seed=args.seed)
     rows.append(("z at the prior's sigma: RMS action change", ">= 0.02", f"{gain:.4f}", gain >= 0.02))
     for conditioning, targets in (("full", (0.6, 0.9)), ("sparse", (None, 0.7))):
-        summary = ev.summary(ev.evaluate_tracking(ev.bfm_policy(bfm, conditioning), motion, args.tracking_steps))
+        summary = ev.summary(ev.evaluate_tracking(ev.bfm_policy(bfm, conditioning), motion, args.tracking_steps,
+                                                  actuation=bfm.actuation))
         if targets[0] is not None:
             rows.append((f"tracking {conditioning}: all v2 clips", f">= {targets[0]:.0%}", f"{summary['success']:.1%}",
                          summary["success"] >= targets[0]))

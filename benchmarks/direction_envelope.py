@@ -31,7 +31,7 @@ from tasktokens.envs.tasks.direction import GRACE_STEPS, SEGMENT_STEPS, SPEED_RA
 from tasktokens.modules.bfm import load_bfm
 from tasktokens.training.controllability import asked_rollout
 from tasktokens.training.task_eval import evaluate_task
-from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+from tasktokens.training.task_tokens import load_eval_policy
 
 STRAIGHT_GAITS = ("walk", "walk_forward", "run")
 SPEED_BINS = ((0.0, 0.0), (SPEED_RANGE[0], 2.0), (2.0, 3.0), (3.0, SPEED_RANGE[1]))  # m/s; (0, 0): stop
@@ -108,11 +108,11 @@ def main() -> None:
     policies = ["| policy | " + " | ".join(bins) + " | all |", "|---|" + "---|" * (len(bins) + 1)]
     sources = [(c, None) for c in args.checkpoint] + ([] if args.no_jc else [(None, "direction")])
     for checkpoint, jc in sources:
-        actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
-        if task != "direction":
-            raise SystemExit(f"{checkpoint} is a {task} checkpoint; this benchmark reads Direction's windows")
-        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed), per_window=True)
-        policies.append(f"| {method} | " + " | ".join(speed_bin_rates(result)) + " |")
+        policy = load_eval_policy(checkpoint, jc, args.bfm)
+        if policy.task != "direction":
+            raise SystemExit(f"{checkpoint} is a {policy.task} checkpoint; this benchmark reads Direction's windows")
+        result = evaluate_task(policy.actor, policy.eval_env(args.envs, args.seed), per_window=True)
+        policies.append(f"| {policy.method} | " + " | ".join(speed_bin_rates(result)) + " |")
         print(policies[-1], flush=True)
     response = speed_response(args.bfm, args.response_envs, args.seed)
     table = ("\n".join(gaits) + "\n\nSuccess (windows) by the window's target speed:\n\n" + "\n".join(policies)

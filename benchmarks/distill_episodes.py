@@ -39,7 +39,7 @@ def episode_lengths(bfm, motion: MotionLibrary, drift: float, leash: float | Non
                     log_std: float = ROLLOUT_LOG_STD, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(length in seconds, ended by the rule, ended by a fall) of every episode of `steps` steps of
     rollout (those still running at the end at their length so far), and the resyncs per second."""
-    env = make_env("tracking", num_envs, seed=seed, priors="jc+text", motion=motion)
+    env = make_env("tracking", num_envs, seed=seed, priors="jc+text", motion=motion, actuation=bfm.actuation)
     task = env.base_env.task
     task.drift, task.leash, task.resync, task.walk_prompts = drift, leash, resync, walk_prompts
     generator = torch.Generator().manual_seed(seed)

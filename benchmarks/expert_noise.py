@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from tasktokens.bench import write_results
-from tasktokens.checkpoints import load_checkpoint
+from tasktokens.checkpoints import load_checkpoint, recorded_actuation
 from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.modules.expert import load_tracking_expert
 from tasktokens.training import evaluate as ev
@@ -76,23 +76,25 @@ def main() -> None:
     torch.set_num_threads(1)
     start = time.perf_counter()
     motion = MotionLibrary(args.clips, path=args.motion or motion_v2_dir())
-    env = make_env("tracking", 1, motion=motion)
     levels = [None, *args.log_std]
     header = " | ".join("mean action" if s is None else f"sigma exp({s:g})" for s in levels)
-    lines = [f"| expert | its sigma | noise on | {header} |", "|---|---|---|" + "---|" * len(levels)]
-    actuators = [env.base_env.model.actuator(i).name for i in range(env.base_env.model.nu)]
+    lines = [f"| expert | actuation | its sigma | noise on | {header} |", "|---|---|---|---|" + "---|" * len(levels)]
     for path in args.expert:
-        expert = load_tracking_expert(load_checkpoint(path), env)
+        record = load_checkpoint(path)
+        actuation = recorded_actuation(record)
+        env = make_env("tracking", 1, motion=motion, actuation=actuation)
+        actuators = [env.base_env.model.actuator(i).name for i in range(env.base_env.model.nu)]
+        expert = load_tracking_expert(record, env)
         own = float(next(v for k, v in expert.state_dict().items() if k.endswith("log_std")).mean())
         for group in args.noise_on:
             mask = torch.tensor([float(JOINT_GROUPS[group](name)) for name in actuators])
             cells = []
             for log_std in levels:
                 rows = ev.evaluate_tracking(noisy(ev.expert_policy(expert), log_std, args.seed, mask), motion,
-                                            args.steps, resync=args.resync)
+                                            args.steps, resync=args.resync, actuation=actuation)
                 tracked = sum(r["success"] for r in rows)
                 cells.append(f"{tracked}/{len(rows)} (median {int(np.median([r['steps'] for r in rows]))} steps)")
-            lines.append(f"| `{path}` | exp({own:.2f}) | {group} ({int(mask.sum())}) | " + " | ".join(cells) + " |")
+            lines.append(f"| `{path}` | {actuation} | exp({own:.2f}) | {group} ({int(mask.sum())}) | " + " | ".join(cells) + " |")
             print(lines[-1], flush=True)
     table = "\n".join(lines)
     if args.results:

@@ -45,8 +45,9 @@ def first_segment_falls(bfm_path: str | None, num_envs: int, own_ask: tuple[floa
     """(first target speed (N,), first turn asked (N,) rad, fell in the first segment (N,) bool);
     `own_ask` (turn rad, speed factor): the first goal is each start's own travel turned and its
     speed scaled (from the second step on: the first step's prompt is the drawn goal's)."""
-    actor, *_ = load_eval_policy(None, "direction", bfm_path)
-    env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc")
+    policy = load_eval_policy(None, "direction", bfm_path)
+    actor = policy.actor
+    env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc", actuation=policy.actuation)
     td = env.reset()
     task, bodies = env.base_env.task, env.base_env.sim.body_arrays()
     if own_ask is not None:

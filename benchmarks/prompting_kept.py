@@ -16,7 +16,7 @@ import torch
 from tasktokens.bench import write_results
 from tasktokens.cli import POSITIVE
 from tasktokens.training.prompting import PROMPTS, prompt_response
-from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+from tasktokens.training.task_tokens import load_eval_policy
 
 
 def main() -> None:
@@ -34,12 +34,13 @@ def main() -> None:
     start = time.perf_counter()
     lines = ["| policy | " + " | ".join(f"'{p}'" for p in PROMPTS) + " | speed spread |", "|---|" + "---|" * (len(PROMPTS) + 1)]
     for checkpoint, jc in [(c, None) for c in args.checkpoint] + ([(None, args.jc)] if args.jc else []):
-        actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
+        policy = load_eval_policy(checkpoint, jc, args.bfm)
+        actor, task, method, priors, _ = policy
         if method == "ppo":
             raise SystemExit(f"{checkpoint}: PPO from scratch has no BFM to prompt")
         cells, speeds = [], []
         for prompt in PROMPTS:
-            env = make_eval_env(task, method, "jc+text" if priors == "jc" else priors, args.envs, args.seed)
+            env = policy.eval_env(args.envs, args.seed, priors="jc+text" if priors == "jc" else priors)
             r = prompt_response(actor, env, prompt, args.steps)
             speeds.append(r["speed"])
             cells.append(f"{r['speed']:.2f} m/s, {r['yaw_rate']:.2f} rad/s, {r['fell']:.0%} fell")

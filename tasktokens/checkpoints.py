@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tasktokens.names import DEFAULT_ACTUATION
+
 
 class CheckpointError(ValueError):
     """A checkpoint file that cannot be read: the message names the file and what is wrong."""
@@ -161,6 +163,29 @@ def load_env_state_dict(env, state: dict, source: str | Path) -> None:
     except (RuntimeError, ValueError) as e:
         raise ValueError(f"{source} does not fit this env ({str(e).splitlines()[0]}); "
                          f"restart (--restart) or use another run directory") from None
+
+
+def recorded_actuation(record: dict) -> str:
+    """The actuation (assets.humanoid.ACTUATIONS) a checkpoint's policy acts on: its run metadata's
+    (train_ppo) or its own entry (a BFM). Records older than the choice all used the default."""
+    return (record.get("metadata") or {}).get("actuation") or record.get("actuation") or DEFAULT_ACTUATION
+
+
+def env_actuation(env) -> str | None:
+    """The actuation of a HumanoidEnv, bare or under a TransformedEnv; None for another env."""
+    from tasktokens.envs.humanoid import HumanoidEnv
+
+    base = _base_env(env) or env
+    return base.actuation if isinstance(base, HumanoidEnv) else None
+
+
+def check_actuation(record: dict, env, source: str | Path) -> None:
+    """Refuse to run `source`'s policy on an env of another actuation: it would act with other
+    gains than it learnt, and fail quietly."""
+    want, have = recorded_actuation(record), env_actuation(env)
+    if have is not None and want != have:
+        raise ValueError(f"{source} was trained on the {want!r} actuation; this env has {have!r} "
+                         f"(build it with make_env(..., actuation={want!r}))")
 
 
 def _base_env(env):

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from tasktokens.names import EVAL_METHODS, METHODS, TRAINABLE_TASKS
+from tasktokens.names import ACTUATION_NAMES, DEFAULT_ACTUATION, EVAL_METHODS, METHODS, TRAINABLE_TASKS
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -102,7 +102,7 @@ def _stop_on_sigterm() -> None:
 def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
-    from tasktokens.checkpoints import load_checkpoint
+    from tasktokens.checkpoints import check_actuation, load_checkpoint
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.expert import hold_log_std, make_tracking_critic, make_tracking_expert
     from tasktokens.training.distributed import init_from_env
@@ -111,7 +111,8 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     _stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
-    env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion))
+    env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion),
+                   actuation=args.actuation)
     env.base_env.task.resync = args.resync
     hidden = tuple(args.hidden)
     torch.manual_seed(args.seed)  # the networks' initialisation follows --seed, not the process
@@ -126,6 +127,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
                              f"(got {args.fixed_log_std}), or --restart")
     if _warm_start_wanted(args, resume, "checkpoint.pt"):
         record = load_checkpoint(args.init)
+        check_actuation(record, env, args.init)
         actor.load_state_dict(record["actor"])  # a warm start: weights and normalisers, not the optimiser
         fresh_critic = "critic" not in record  # a policy export (export-policy) has none
         if not fresh_critic:
@@ -154,6 +156,7 @@ def _specialist(entry: str) -> tuple[list[str], str]:
 def _pretrain_distill(args: argparse.Namespace) -> None:
     import torch
 
+    from tasktokens.checkpoints import load_checkpoint, recorded_actuation
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel
     from tasktokens.modules.expert import make_labeller
@@ -163,14 +166,15 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     _stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
+    actuation = recorded_actuation(load_checkpoint(args.expert))  # the student acts on its expert's humanoid
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text",
-                   motion=MotionLibrary(args.clips, path=args.motion))
+                   motion=MotionLibrary(args.clips, path=args.motion), actuation=actuation)
     expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     resume = _resume(args, args.run_dir, "distill_state.pt")
     if _warm_start_wanted(args, resume, "distill_state.pt"):
-        _warm_start_student(student, args.init)
+        _warm_start_student(student, args.init, actuation)
     config = DistillConfig(total_frames=args.frames, steps_per_iteration=args.horizon, epochs=args.epochs,
                            minibatch=args.minibatch, seed=args.seed, checkpoint_minutes=args.checkpoint_minutes,
                            expert_warmup_frames=args.expert_warmup_frames, lr_decay_frames=args.lr_decay_frames,
@@ -184,7 +188,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()})
 
 
-def _warm_start_student(student, path: str) -> None:
+def _warm_start_student(student, path: str, actuation: str) -> None:
     """Start a distillation from another run's student (weights and normalisers, not the optimiser
     or the schedules): how a run goes on when stage 1 has learnt more clips, since a resumed run
     keeps its clip set."""
@@ -193,6 +197,9 @@ def _warm_start_student(student, path: str) -> None:
     warm = load_bfm(path, frozen=False)
     if warm.config != student.config:
         raise ValueError(f"--init {path} is a BFM of another size ({warm.config}) than this run's ({student.config})")
+    if warm.actuation != actuation:
+        raise ValueError(f"--init {path} was distilled on the {warm.actuation!r} actuation, this run's expert on "
+                         f"{actuation!r}")
     student.load_state_dict(warm.state_dict())
     print(f"warm start from {path} ({warm.metrics.get('frames', 0):,} frames there)")
 
@@ -215,7 +222,7 @@ def _trained_bfm(checkpoint: str, bfm_path: str | None):
 def _eval_tracking(args: argparse.Namespace) -> None:
     import json
 
-    from tasktokens.checkpoints import checkpoint_kind, load_checkpoint
+    from tasktokens.checkpoints import checkpoint_kind, load_checkpoint, recorded_actuation
     from tasktokens.envs import MotionLibrary, make_env
     from tasktokens.modules.bfm import content_hash
     from tasktokens.training import evaluate as ev
@@ -231,9 +238,10 @@ def _eval_tracking(args: argparse.Namespace) -> None:
     if kind == "expert":
         from tasktokens.modules.expert import load_tracking_expert  # a stage-1 expert checkpoint
 
-        env = make_env("tracking", 1, motion=motion)
+        actuation = recorded_actuation(record)
+        env = make_env("tracking", 1, motion=motion, actuation=actuation)
         expert = load_tracking_expert(record, env, args.expert_hidden)  # read once, above
-        runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps)}
+        runs = {"expert": ev.evaluate_tracking(ev.expert_policy(expert), motion, steps, actuation=actuation)}
         zero_shot, bfm_hash = None, None
     else:
         if kind == "task":
@@ -243,7 +251,8 @@ def _eval_tracking(args: argparse.Namespace) -> None:
             from tasktokens.modules.bfm import load_bfm
 
             bfm = load_bfm(args.checkpoint)
-        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c, args.latent), motion, steps) for c in ev.CONDITIONING}
+        runs = {c: ev.evaluate_tracking(ev.bfm_policy(bfm, c, args.latent), motion, steps, actuation=bfm.actuation)
+                for c in ev.CONDITIONING}
         zero_shot, bfm_hash = ev.zero_shot_walk(bfm, steps), content_hash(bfm)
     report = {"checkpoint": str(args.checkpoint), "bfm_hash": bfm_hash, "latent": args.latent, "per_clip": runs,
               "summary": {name: ev.summary(rows) for name, rows in runs.items()},
@@ -407,7 +416,7 @@ def _eval(args: argparse.Namespace) -> None:
 
     from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.task_eval import evaluate_task, seeds_summary
-    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+    from tasktokens.training.task_tokens import load_eval_policy
 
     if args.checkpoint and args.jc:
         raise ValueError("give CHECKPOINTs or --jc TASK, not both")
@@ -416,12 +425,13 @@ def _eval(args: argparse.Namespace) -> None:
     reference = NaturalnessReference()
     runs, kind = [], None
     for checkpoint in args.checkpoint or [None]:
-        actor, task, method, priors = load_eval_policy(checkpoint, args.jc, args.bfm)
+        policy = load_eval_policy(checkpoint, args.jc, args.bfm)
+        task, method = policy.task, policy.method
         if kind not in (None, (task, method)):
             raise ValueError(f"evaluate one method's runs (seeds) together: {checkpoint} is {task}/{method}, "
                              f"the first was {kind[0]}/{kind[1]}")
         kind = (task, method)
-        result = evaluate_task(actor, make_eval_env(task, method, priors, args.envs, args.seed), naturalness=reference)
+        result = evaluate_task(policy.actor, policy.eval_env(args.envs, args.seed), naturalness=reference)
         averaged = (f" ({result['success_rate_1s']:.1%} under the 1 s averaged speed rule)"
                     if "success_rate_1s" in result else "")
         print(f"{task} / {method}{f' ({checkpoint})' if len(args.checkpoint) > 1 else ''}: success "
@@ -466,20 +476,21 @@ def _writable(path: str | None) -> None:
 
 def _sweep(args: argparse.Namespace) -> None:
     from tasktokens.training.sweep import sweep, write_sweep
-    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+    from tasktokens.training.task_tokens import load_eval_policy
 
     sources = [(c, None) for c in args.checkpoint] + ([(None, args.jc)] if args.jc else [])
     if not sources:
         raise ValueError("give one or more CHECKPOINTs (of tasktokens train) and/or --jc TASK")
     results, tasks = {}, set()
     for checkpoint, jc in sources:
-        actor, task, method, priors = load_eval_policy(checkpoint, jc, args.bfm)
+        policy = load_eval_policy(checkpoint, jc, args.bfm)
+        task, method = policy.task, policy.method
         tasks.add(task)
         if len(tasks) > 1:
             raise ValueError(f"a sweep compares policies of one task, got {sorted(tasks)}")
         label = f"{task}/{method}" if f"{task}/{method}" not in results else f"{task}/{method} ({checkpoint})"
-        results[label] = rows = sweep(actor, lambda transforms: make_eval_env(
-            task, method, priors, args.envs, args.seed, transforms=transforms), args.friction, args.gravity)
+        results[label] = rows = sweep(policy.actor, lambda transforms: policy.eval_env(
+            args.envs, args.seed, transforms=transforms), args.friction, args.gravity)
         for row in rows:
             print(f"{label}: friction x{row['friction']:<5} gravity x{row['gravity']:<5} "
                   f"success {row['success_rate']:.1%}")
@@ -504,9 +515,10 @@ def _render(args: argparse.Namespace) -> None:
     from tasktokens.envs import make_env
     from tasktokens.envs.render import render_rollout, write_video
 
-    actor, task, method, priors = _policy(args)
+    actor, task, method, priors, actuation = _policy(args)
     # The video goes on past a terminal success (Strike's box down), to show what follows.
-    env = make_env(task, 1, seed=args.seed, eval=True, priors=priors, success_termination=False).base_env
+    env = make_env(task, 1, seed=args.seed, eval=True, priors=priors, success_termination=False,
+                   actuation=actuation).base_env
 
     def act(td):
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -637,6 +649,9 @@ def _add_pretrain_expert_parser(sub) -> None:
     p.add_argument("--fixed-log-std", type=float, default=None, metavar="LOG_STD",
                    help="hold the expert's exploration log-std here instead of learning it (-2.9: the noise a "
                         "BFM's students are rolled out under, which a learned sigma narrows below)")
+    p.add_argument("--actuation", default=DEFAULT_ACTUATION, choices=ACTUATION_NAMES,
+                   help="the PD gains and action scale (assets/humanoid.py): 'amp' asks about AMP's torque per unit "
+                        "of action, 'deepmimic' (every shipped checkpoint's) 1.7-4x it; the checkpoint records it")
     p.add_argument("--resync", action="store_true",
                    help="an episode that drifts goes on from the library frame nearest its pose instead of ending "
                         "(it still ends on a fall, or when no frame is that near): under held noise the expert then "

@@ -34,9 +34,11 @@ from tasktokens.assets.humanoid import (
     FOOT_BODIES,
     FRAME_SKIP,
     action_offset_scale,
+    get_actuation,
     humanoid_spec,
 )
 from tasktokens.envs.motion import MotionLibrary
+from tasktokens.names import DEFAULT_ACTUATION
 from tasktokens.envs.observations import heading, observation_size, state_observation
 from tasktokens.envs.physics import PhysicsParams
 from tasktokens.envs.priors import PRIOR_MODES, Priors, prior_spec
@@ -94,6 +96,8 @@ class HumanoidEnv(EnvBase):
         max_episode_steps: episodes are truncated after this many control steps (None: never).
         priors: the prior tokens' raw inputs to emit under ("prior", ...): "none", "jc" (the
             task's hand-made joint targets), "text" (its text prompt) or "jc+text"; see priors.py.
+        actuation: the PD gains and action scale (a name of assets.humanoid.ACTUATIONS): a policy
+            runs on the actuation it was trained on, which its checkpoint names.
         nthread: physics threads (default: torch's thread count, at most num_envs, so that
             torch.set_num_threads caps the whole process).
         seed: seed of the env's generator (resets, tasks and perturbation transforms draw from it).
@@ -108,7 +112,8 @@ class HumanoidEnv(EnvBase):
                  motion: MotionLibrary | None = None, random_heading: bool = True,
                  frame_skip: int = FRAME_SKIP, fall_height: float = 0.15, terminate_on_fall: bool = True,
                  success_termination: bool = False, max_episode_steps: int | None = None, priors: str = "none",
-                 nthread: int | None = None, seed: int | None = None, device: str | torch.device = "cpu") -> None:
+                 actuation: str = DEFAULT_ACTUATION, nthread: int | None = None, seed: int | None = None,
+                 device: str | torch.device = "cpu") -> None:
         num_envs, frame_skip = _whole(num_envs, "num_envs"), _whole(frame_skip, "frame_skip")
         if reset_mode not in RESET_MODES:
             raise ValueError(f"reset_mode must be one of {RESET_MODES}, got {reset_mode!r}")
@@ -118,7 +123,9 @@ class HumanoidEnv(EnvBase):
             raise ValueError(f"priors must be one of {PRIOR_MODES}, got {priors!r}")
         if max_episode_steps is not None:
             max_episode_steps = _whole(max_episode_steps, "max_episode_steps")
+        actuation = get_actuation(actuation).name
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.actuation = actuation
         self.num_envs = num_envs
         self.frame_skip = frame_skip
         self.fall_height = fall_height
@@ -133,14 +140,14 @@ class HumanoidEnv(EnvBase):
             self.rng.manual_seed(seed)
         self.task = task if task is not None else UprightTask()
         self.motion = motion if motion is not None or reset_mode == "stand" else MotionLibrary(self.task.start_clips)
-        spec = humanoid_spec()
+        spec = humanoid_spec(self.actuation)
         self.task.edit_scene(spec)
         self.model = spec.compile()
         self.control_dt = frame_skip * self.model.opt.timestep
         self.sim = BatchedSim(self.model, num_envs, nthread=nthread)
         self.physics = PhysicsParams(self.sim)
         self.nq_humanoid, self.nv_humanoid = self._humanoid_sizes()
-        offset, scale = action_offset_scale(self.model)
+        offset, scale = action_offset_scale(self.model, self.actuation)
         self._action_offset = np.array(offset)
         self._action_scale = np.array(scale)
         self.body_names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b)

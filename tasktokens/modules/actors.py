@@ -18,6 +18,7 @@ from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
+from tasktokens.checkpoints import env_actuation
 from tasktokens.envs.priors import prior_spec
 from tasktokens.envs.tasks.common import TASK_BODY_POS
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel
@@ -58,6 +59,16 @@ def bfm_head_in_keys(with_priors: bool, with_task_tokens: bool) -> dict:
 
 def _has_priors(env) -> bool:
     return keys.PRIOR in env.observation_spec.keys()
+
+
+def _check_bfm_env(env, bfm: BehaviorFoundationModel) -> None:
+    """Refuse an env the BFM cannot act in as it was pretrained: another actuation (other gains: the
+    same action asks other torques) or transforms that rewrite its inputs."""
+    have = env_actuation(env)
+    if have is not None and have != bfm.actuation:
+        raise ValueError(f"the BFM was distilled on the {bfm.actuation!r} actuation; this env has {have!r} "
+                         f"(build it with make_env(..., actuation={bfm.actuation!r}))")
+    _refuse_rewritten_bfm_inputs(env)
 
 
 def _refuse_rewritten_bfm_inputs(env) -> None:
@@ -101,7 +112,7 @@ def make_jc_actor(env, bfm: BehaviorFoundationModel) -> ProbabilisticActor:
     """The J.C.-only baseline: no task token, the frozen BFM driven by the env's hand-made priors."""
     if not _has_priors(env):
         raise ValueError('the J.C.-only baseline needs an env with priors (make_env(..., priors="jc"))')
-    _refuse_rewritten_bfm_inputs(env)
+    _check_bfm_env(env, bfm)
     head = TensorDictModule(BFMPolicyHead(bfm.freeze() if not bfm.frozen else bfm),
                             in_keys=bfm_head_in_keys(True, False), out_keys=[keys.LOC, keys.SCALE])
     return _normal_actor(env, head)
@@ -135,7 +146,7 @@ def _normal_actor(env, module) -> ProbabilisticActor:
 
 
 def _actor(env, bfm, hidden, num_tokens, log_std) -> ProbabilisticActor:
-    _refuse_rewritten_bfm_inputs(env)
+    _check_bfm_env(env, bfm)
     goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
     encoder = TensorDictModule(TaskEncoder(goal_size, bfm.config.width, hidden, num_tokens),
                                in_keys=[keys.TASK_GOAL, TASK_BODY_POS], out_keys=[TASK_TOKENS])

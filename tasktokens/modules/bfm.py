@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torch import nn
 
-from tasktokens.checkpoints import atomic_save, load_checkpoint
+from tasktokens.checkpoints import atomic_save, load_checkpoint, recorded_actuation
 from tasktokens import keys
 from tasktokens.envs.priors import (
     ENTRIES,
@@ -37,6 +37,7 @@ from tasktokens.envs.priors import (
 )
 from tasktokens.modules.normalizer import RunningNorm
 from tasktokens.modules.tokenizers import TokenEncoder, TokenSequence, mlp, seen_tokens
+from tasktokens.names import DEFAULT_ACTUATION
 
 FORMAT_VERSION = 1
 # forward's argument names -> the TensorDict keys the env writes them under
@@ -167,6 +168,7 @@ class BehaviorFoundationModel(nn.Module):
         self.decoder_norm = RunningNorm(c.obs_size)
         self.decoder = mlp([c.obs_size + c.latent, *c.decoder_hidden, c.action_size])
         self.register_buffer("log_std", torch.full((c.action_size,), c.log_std))
+        self.actuation = DEFAULT_ACTUATION  # the humanoid's gains it acts through; load_bfm sets its checkpoint's
         self._frozen = False
 
     # ------------------------------------------------------------ tokens
@@ -254,14 +256,17 @@ def content_hash(model: BehaviorFoundationModel) -> str:
     return digest.hexdigest()
 
 
-def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | None = None) -> str:
-    """Write config, weights (normaliser statistics included), metrics and the content hash."""
+def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | None = None,
+             actuation: str = DEFAULT_ACTUATION) -> str:
+    """Write config, weights (normaliser statistics included), metrics, the content hash and the
+    actuation it was distilled on (the humanoid's gains and action scale, which it acts through)."""
     record = {
         "format_version": FORMAT_VERSION,
         "config": asdict(model.config),
         "state_dict": model.state_dict(),
         "metrics": metrics or {},
         "hash": content_hash(model),
+        "actuation": actuation,
     }
     atomic_save(record, path)
     return record["hash"]
@@ -271,6 +276,12 @@ def default_bfm_path() -> Path:
     from importlib import resources
 
     return Path(str(resources.files("tasktokens") / "data" / "bfm" / "bfm.pt"))
+
+
+def bfm_actuation(path: str | Path | None = None) -> str:
+    """The actuation a BFM checkpoint (default: the shipped one) acts through, without building it:
+    the envs of a run on it are made before the BFM is loaded."""
+    return recorded_actuation(load_checkpoint(Path(path) if path is not None else default_bfm_path()))
 
 
 def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFoundationModel:
@@ -299,7 +310,9 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
     if content_hash(model) != record.get("hash"):
         raise ValueError(f"{path}: content hash mismatch: the file is corrupted or was edited")
     model.metrics = record.get("metrics", {})
+    model.actuation = recorded_actuation(record)  # a BFM saved before the choice: the default
     return model.freeze() if frozen else model
 
 
-__all__ = ["BFM_INPUTS", "BFMConfig", "BehaviorFoundationModel", "bfm_inputs", "content_hash", "load_bfm", "save_bfm"]
+__all__ = ["BFM_INPUTS", "BFMConfig", "BehaviorFoundationModel", "bfm_actuation", "bfm_inputs", "content_hash",
+           "load_bfm", "save_bfm"]

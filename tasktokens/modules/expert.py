@@ -23,7 +23,7 @@ from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from tasktokens import keys
-from tasktokens.checkpoints import load_checkpoint
+from tasktokens.checkpoints import check_actuation, load_checkpoint
 from tasktokens.envs.tasks.tracking import CLIP, REF_ACTION
 from tasktokens.modules.normalized_mlp import NormalizedMLP
 from tasktokens.modules.normalizer import RunningNorm
@@ -90,9 +90,11 @@ def load_tracking_expert(checkpoint: str | Path | dict, env,
                          hidden: Sequence[int] | None = None) -> ProbabilisticActor:
     """The expert of a stage-1 checkpoint (`tasktokens pretrain-expert`: its path, or the record
     already read from it), in eval mode, with the hidden layers the checkpoint records (`hidden`
-    for one that does not)."""
+    for one that does not). An env of another actuation than the expert's is refused."""
+    source = "the expert checkpoint" if isinstance(checkpoint, dict) else checkpoint
     if not isinstance(checkpoint, dict):
         checkpoint = load_checkpoint(checkpoint)
+    check_actuation(checkpoint, env, source)
     recorded = (checkpoint.get("metadata") or {}).get("expert_hidden")
     expert = make_tracking_expert(env, tuple(recorded or hidden or DEFAULT_HIDDEN))
     expert.load_state_dict(checkpoint["actor"])

@@ -92,7 +92,7 @@ def asked_rollout(bfm: BehaviorFoundationModel, speed: float, turn: np.ndarray |
     if not 1 <= steps < SEGMENT_STEPS:
         raise ValueError(f"steps must be within [1, {SEGMENT_STEPS}): Direction draws a new goal at {SEGMENT_STEPS}")
     env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc", motion=start_library(starts),
-                   max_episode_steps=steps + 1)
+                   max_episode_steps=steps + 1, actuation=bfm.actuation)
     base, td = env.base_env, env.reset()
     _ask(env, speed, np.broadcast_to(np.asarray(turn, dtype=np.float64), (num_envs,)))
     td.update(env.base_env.priors(base._context(None)))  # the first step's prior is of the drawn goal
@@ -117,7 +117,8 @@ def survival(bfm: BehaviorFoundationModel, num_envs: int, steps: int, log_std: f
     default_rate, priors.TURN_RATE = priors.TURN_RATE, turn_rate
     try:
         generator = torch.Generator().manual_seed(seed)
-        env = make_env("direction", num_envs, seed=seed, priors="jc", max_episode_steps=steps + 1)
+        env = make_env("direction", num_envs, seed=seed, priors="jc", max_episode_steps=steps + 1,
+                       actuation=bfm.actuation)
         td = env.reset()
         alive, life = np.ones(num_envs, dtype=bool), np.zeros(num_envs)
         for _ in range(steps):
@@ -133,7 +134,7 @@ def survival(bfm: BehaviorFoundationModel, num_envs: int, steps: int, log_std: f
 def walking_states(bfm: BehaviorFoundationModel, num_envs: int, steps: int = 30, seed: int = 0):
     """(env, td) after `steps` of J.C.-only walking straight ahead at 1 m/s from walk frames."""
     env = make_env("direction", num_envs, seed=seed, eval=True, priors="jc", motion=start_library("walk"),
-                   max_episode_steps=steps + 2)
+                   max_episode_steps=steps + 2, actuation=bfm.actuation)
     td = env.reset()
     for _ in range(steps):
         _ask(env, 1.0, np.zeros(num_envs))
@@ -177,7 +178,7 @@ def latent_kl(bfm: BehaviorFoundationModel, motion: MotionLibrary, num_envs: int
     from tasktokens.objectives.distillation import kl_residual
     from tasktokens.training.distill import unmasked_future
 
-    env = make_env("tracking", num_envs, seed=seed, priors="jc+text", motion=motion)
+    env = make_env("tracking", num_envs, seed=seed, priors="jc+text", motion=motion, actuation=bfm.actuation)
     generator = torch.Generator().manual_seed(seed)
     masker = TargetMasker(num_envs, generator)
     td, start, kls = env.reset(), torch.ones(num_envs, dtype=torch.bool), []
@@ -200,11 +201,12 @@ def visited_states(checkpoint: str | Path | None, jc_task: str | None, bfm_path:
     `steps` steps at the mean action: the states the token figures are measured at."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
+    from tasktokens.training.task_tokens import load_eval_policy
 
-    actor, task, method, priors = load_eval_policy(checkpoint, jc_task, bfm_path)
+    policy = load_eval_policy(checkpoint, jc_task, bfm_path)
+    actor = policy.actor
     model = next(m for m in actor.modules() if isinstance(m, BehaviorFoundationModel))
-    env = make_eval_env(task, method, priors, envs)
+    env = policy.eval_env(envs)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         visited = env.rollout(steps, actor, break_when_any_done=False).reshape(-1)
     env.close()

@@ -45,11 +45,12 @@ from tasktokens.training import require_at_least
 from tasktokens.training.distributed import (RANK_SEED_STRIDE, average_gradients, broadcast_module, gather_batch,
                                              is_leader, world)
 from tasktokens.training.loggers import drop_rows_after
-from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
-                                    save_at_exit)
+from tasktokens.checkpoints import (atomic_save, env_actuation, env_state_dict, load_checkpoint, load_env_state_dict,
+                                    run_dir_lock, save_at_exit)
 from tasktokens.envs.priors import TARGET_SLOTS, TARGETS
 from tasktokens.envs.tasks.tracking import DRIFT
 from tasktokens.modules.bfm import BFM_INPUTS, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
+from tasktokens.names import DEFAULT_ACTUATION
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient
 from tasktokens.training.masking import TargetMasker
 from tasktokens.training.ppo import progress_bar
@@ -189,11 +190,16 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     leader, seed = rank == 0, config.seed + rank * RANK_SEED_STRIDE
     optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
     frames = 0
+    actuation = env_actuation(env) or DEFAULT_ACTUATION
+    student.actuation = actuation
     if resume and state_path.exists():
         saved = load_bfm(student_path, frozen=False)
         if saved.config != student.config:
             raise ValueError(f"{student_path} is a BFM of another size ({saved.config} there, {student.config} "
                              f"here); restart (--restart) or use another run directory")
+        if saved.actuation != actuation:
+            raise ValueError(f"{student_path} was distilled on the {saved.actuation!r} actuation, this env has "
+                             f"{actuation!r}; restart (--restart) or use another run directory")
         student.load_state_dict(saved.state_dict())
         record = load_checkpoint(state_path)
         optimizer.load_state_dict(record["optimizer"])
@@ -228,7 +234,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     def save() -> None:
         if not leader:
             return
-        save_bfm(student, student_path, metrics={"frames": frames, **stats})
+        save_bfm(student, student_path, metrics={"frames": frames, **stats}, actuation=actuation)
         atomic_save({"optimizer": optimizer.state_dict(), "env": env_state_dict(env), "frames": frames,
                      "config": asdict(config)}, state_path)
 

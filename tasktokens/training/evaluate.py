@@ -25,6 +25,7 @@ from tasktokens.envs.motion import is_locomotion
 from tasktokens.envs.priors import CONDITIONABLE_BODIES, ENTRIES, NEAR_STEPS, NUM_TARGETS, TEXT, TEXT_MASK
 from tasktokens.envs.tasks import TrackingTask
 from tasktokens.modules.bfm import bfm_inputs
+from tasktokens.names import DEFAULT_ACTUATION
 from tasktokens.training import one_torch_thread
 from tasktokens.training.distill import student_mean, unmasked_future
 from tasktokens.training.masking import show_targets
@@ -86,16 +87,17 @@ def expert_policy(expert) -> Policy:
 
 
 def evaluate_tracking(policy: Policy, motion: MotionLibrary | None = None, max_steps: int = MAX_STEPS,
-                      resync: bool = False) -> list[dict]:
+                      resync: bool = False, actuation: str = DEFAULT_ACTUATION) -> list[dict]:
     """One episode per clip from its start; per clip: success, mean error (cm), steps, length.
     With `resync` a drifted episode goes on from the library frame nearest its pose (as in
     distillation's rollouts) and success is only that it never ended on a fall or on leaving the
-    library's poses: a policy that stays up and carries on, not one that keeps to its clip."""
+    library's poses: a policy that stays up and carries on, not one that keeps to its clip.
+    `actuation` is the one the policy was trained on (its checkpoint's)."""
     motion = motion if motion is not None else MotionLibrary()
     n = motion.num_clips
     task = TrackingTask(motion, drift=SUCCESS_DRIFT, resync=resync)
     env = make_env(task, n, seed=0, priors="jc", motion=motion, max_episode_steps=max_steps,
-                   terminate_on_fall=False)
+                   terminate_on_fall=False, actuation=actuation)
     task.schedule = (np.arange(n), np.zeros(n))
     target_steps = np.minimum(np.floor(motion.lengths.numpy() * motion.fps).astype(int) - 1, max_steps)
     td = env.reset()
@@ -143,7 +145,8 @@ def zero_shot_walk(bfm, steps: int = MAX_STEPS, num_envs: int = 16) -> float:
     "a person walks forward" shown: no joint targets."""
     from tasktokens.envs.text import WALK_FORWARD, embed
 
-    env = make_env("upright", num_envs, seed=0, priors="text", terminate_on_fall=False, max_episode_steps=steps + 1)
+    env = make_env("upright", num_envs, seed=0, priors="text", terminate_on_fall=False, max_episode_steps=steps + 1,
+                   actuation=bfm.actuation)
     td = env.reset()
     text = embed([WALK_FORWARD]).expand(num_envs, -1)
     base = env.base_env

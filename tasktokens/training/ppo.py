@@ -40,8 +40,8 @@ from tasktokens.training import module_device, require_at_least
 from tasktokens.training.distributed import (RANK_SEED_STRIDE, average_gradients, broadcast_module, gather_batch,
                                              is_leader, world)
 from tasktokens.training.loggers import drop_rows_after
-from tasktokens.checkpoints import (atomic_save, env_state_dict, load_checkpoint, load_env_state_dict, run_dir_lock,
-                                    save_at_exit)
+from tasktokens.checkpoints import (atomic_save, check_actuation, env_actuation, env_state_dict, load_checkpoint,
+                                    load_env_state_dict, run_dir_lock, save_at_exit)
 from tasktokens.modules.frozen import bfm_hashes, load_slim_state_dict, slim_state_dict
 from tasktokens.modules.normalized_mlp import NormalizedValue
 from tasktokens.objectives.ppo import make_gae, make_ppo_loss
@@ -197,6 +197,7 @@ def _resume(checkpoint: Path, env, actor, critic, optimizer: torch.optim.Optimiz
     if record.get("policy_only"):
         raise ValueError(f"{checkpoint} is a policy export (export_policy): it holds no critic, optimiser or env "
                          "state to resume from; resume from the run's own checkpoint.pt, or restart (--restart)")
+    check_actuation(record, env, checkpoint)
     try:
         load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
         critic.load_state_dict(record["critic"])
@@ -263,7 +264,8 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     holds no env state (each resumed worker is seeded afresh from the frame count).
 
     `loss` defaults to make_ppo_loss with the config's loss settings (PPOConfig.loss_settings: the
-    one source of them); every "loss_*" entry it returns is summed. Only parameters that require grad are
+    one source of them); every "loss_*" entry it returns is summed. The checkpoint's metadata names
+    the env's actuation, and resuming on an env of another is refused. Only parameters that require grad are
     optimised (a frozen BFM's are not), the actor's and the critic's at their own learning rates.
     The update runs where the actor's parameters are (build the loss after moving the networks);
     the collector hands the env's CPU tensors to that device and stores the batch there.
@@ -274,6 +276,8 @@ def train_ppo(env, actor, critic, config: PPOConfig, run_dir: str | Path, resume
     run is the one-process run with the ranks' envs together, its frame counts global; rank 0
     evaluates, logs and writes the checkpoint, and every rank resumes from it.
     """
+    actuation = env_actuation(env)
+    metadata = {**({"actuation": actuation} if actuation else {}), **(metadata or {})}  # loaders refuse another
     with run_dir_lock(run_dir) if is_leader() else nullcontext():
         return _train_ppo(env, actor, critic, config, Path(run_dir), resume, progress, loss, evaluate, loggers,
                           metadata, env_factory, collector_workers)

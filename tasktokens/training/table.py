@@ -107,7 +107,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.ppo import export_policy, whole_batches
     from tasktokens.training.task_eval import evaluate_task
-    from tasktokens.training.task_tokens import load_eval_policy, make_eval_env, train_task
+    from tasktokens.training.task_tokens import load_eval_policy, train_task
 
     run_dir = cell.run_dir(root)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -132,9 +132,8 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
         start = time.perf_counter()
         checkpoint = None if cell.method == "jc_only" else export_policy(run_dir / "checkpoint.pt",
                                                                           run_dir / "policy.pt")
-        actor, task, method, priors = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
-        result = evaluate_task(actor, make_eval_env(task, method, priors, eval_envs, cell.seed),
-                               naturalness=NaturalnessReference())
+        policy = load_eval_policy(checkpoint, cell.task if checkpoint is None else None, bfm_path)
+        result = evaluate_task(policy.actor, policy.eval_env(eval_envs, cell.seed), naturalness=NaturalnessReference())
     except RunDirInUse as e:  # another `tasktokens table` runs this cell now: leave it to that one
         return {"status": "busy", "error": str(e)}
     except Exception as e:  # reported in the table, not dropped

@@ -14,16 +14,17 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 
-from tasktokens.names import EVAL_METHODS, METHODS
-from tasktokens.checkpoints import check_run_dir
+from tasktokens.names import DEFAULT_ACTUATION, EVAL_METHODS, METHODS
+from tasktokens.checkpoints import check_run_dir, recorded_actuation
 from tasktokens.modules.frozen import load_slim_state_dict
 from tasktokens.envs import make_env
 from tasktokens.modules.actors import (make_critic, make_finetune_actor, make_jc_actor, make_mlp_actor,
                                        make_task_token_actor)
-from tasktokens.modules.bfm import load_bfm
+from tasktokens.modules.bfm import bfm_actuation, load_bfm
 from tasktokens.modules.task_encoder import PAPER_HIDDEN
 from tasktokens.objectives import make_ppo_loss
 from tasktokens.training.distributed import is_leader
@@ -94,11 +95,11 @@ def make_networks(method: str, env, config: TaskTokensConfig, bfm_path: str | Pa
 
 
 def make_eval_env(task: str, method: str, priors: str, num_envs: int = EVAL_ENVS, seed: int = 0,
-                  steps: int | None = None, transforms=()):
+                  steps: int | None = None, transforms=(), actuation: str = DEFAULT_ACTUATION):
     """The paper's evaluation env (make_env(eval=True): 300-step episodes, no fall termination, the
-    episode ends at a terminal success), with optional physics transforms."""
+    episode ends at a terminal success), with optional physics transforms, on the policy's actuation."""
     env = make_env(task, num_envs, seed=seed + EVAL_SEED_OFFSET, eval=True, priors=env_priors(method, priors),
-                   max_episode_steps=steps)
+                   max_episode_steps=steps, actuation=actuation)
     for transform in transforms:
         env = env.append_transform(transform)
     return env
@@ -109,7 +110,9 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
                wandb: bool = False, collector_workers: int = 1, device: str | torch.device = "cpu") -> dict:
     """Train `method` on `task`; returns the PPO loop's last statistics (with the last evaluation).
     `collector_workers` > 1 steps the envs in that many processes, each an equal share of them.
-    `device` holds the networks and runs the update (a GPU); the envs stay on the CPU (MuJoCo)."""
+    `device` holds the networks and runs the update (a GPU); the envs stay on the CPU (MuJoCo).
+    Every method, PPO from scratch too, runs on the BFM's actuation, so that one BFM's table row
+    compares the methods on one humanoid."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     run_dir = Path(run_dir)
@@ -121,11 +124,13 @@ def train_task(task: str, method: str, run_dir: str | Path, config: TaskTokensCo
     if collector_workers < 1 or config.num_envs % collector_workers:
         raise ValueError(f"collector_workers ({collector_workers}) must be >= 1 and divide the env count "
                          f"({config.num_envs})")
-    env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors))
+    actuation = bfm_actuation(bfm_path)
+    env = make_env(task, config.num_envs, seed=seed, priors=env_priors(method, config.priors), actuation=actuation)
     env_factory = partial(make_env, task, config.num_envs // collector_workers, seed=seed,
-                          priors=env_priors(method, config.priors))
+                          priors=env_priors(method, config.priors), actuation=actuation)
     actor, critic = make_networks(method, env, config, bfm_path, seed, device)
-    eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps)
+    eval_env = make_eval_env(task, method, config.priors, config.eval_envs, seed, config.eval_steps,
+                             actuation=actuation)
     loss = make_ppo_loss(actor, critic, **config.ppo.loss_settings())
     loggers = ()
     if wandb and is_leader():
@@ -184,25 +189,47 @@ def check_resumable(checkpoint: Path, metadata: dict) -> None:
 
 def load_policy(checkpoint: str | Path, bfm_path: str | Path | None = None):
     """(actor, metadata) from a `train_task` checkpoint; the BFM from bfm_path, else the one it was
-    trained with, else the shipped one (refused when its hash differs from the checkpoint's)."""
+    trained with, else the shipped one (refused when its hash differs from the checkpoint's).
+    metadata["actuation"] is the humanoid's it was trained on."""
     record = _read_task_checkpoint(checkpoint)
-    metadata = record["metadata"]
+    metadata = {**record["metadata"], "actuation": recorded_actuation(record)}
     config = TaskTokensConfig(**_saved_config(metadata))
-    env = make_env(metadata["task"], 1, priors=env_priors(metadata["method"], config.priors))
+    env = make_env(metadata["task"], 1, priors=env_priors(metadata["method"], config.priors),
+                   actuation=metadata["actuation"])
     actor = build_actor(metadata["method"], env, config, bfm_path or metadata["bfm"])
     load_slim_state_dict(actor, record["actor"], record.get("bfm_hashes", []))
     actor.eval()
     return actor, {**metadata, "frames": record["frames"]}
 
 
-def load_eval_policy(checkpoint: str | Path | None, jc_task: str | None = None, bfm_path: str | Path | None = None):
-    """(actor, task, method, priors) of a `train_task` checkpoint or, with jc_task instead, of the
-    J.C.-only baseline on that task: what `make_eval_env` needs to evaluate any method alike."""
+class EvalPolicy(NamedTuple):
+    """A policy and what `make_eval_env` needs to evaluate it: its task, method, prior inputs and actuation."""
+
+    actor: torch.nn.Module
+    task: str
+    method: str
+    priors: str
+    actuation: str
+
+    def eval_env(self, num_envs: int = EVAL_ENVS, seed: int = 0, steps: int | None = None, transforms=(),
+                 priors: str | None = None):
+        """make_eval_env for this policy (`priors` overrides its own, e.g. to add text to J.C.)."""
+        return make_eval_env(self.task, self.method, priors or self.priors, num_envs, seed, steps, transforms,
+                             self.actuation)
+
+
+def load_eval_policy(checkpoint: str | Path | None, jc_task: str | None = None,
+                     bfm_path: str | Path | None = None) -> EvalPolicy:
+    """The EvalPolicy of a `train_task` checkpoint or, with jc_task instead, of the J.C.-only
+    baseline on that task (the BFM of bfm_path, else the shipped one): any method evaluated alike."""
     if (checkpoint is None) == (jc_task is None):
         raise ValueError("give a checkpoint or a jc_task, not both or neither")
     if jc_task is not None:
-        env = make_env(jc_task, 1, priors="jc")
-        return build_actor("jc_only", env, TaskTokensConfig(), bfm_path), jc_task, "jc_only", "jc"
+        actuation = bfm_actuation(bfm_path)
+        env = make_env(jc_task, 1, priors="jc", actuation=actuation)
+        return EvalPolicy(build_actor("jc_only", env, TaskTokensConfig(), bfm_path), jc_task, "jc_only", "jc",
+                          actuation)
     actor, metadata = load_policy(checkpoint, bfm_path)
     priors = metadata["tasktokens_config"]["priors"]
-    return actor, metadata["task"], metadata["method"], env_priors(metadata["method"], priors)
+    return EvalPolicy(actor, metadata["task"], metadata["method"], env_priors(metadata["method"], priors),
+                      metadata["actuation"])

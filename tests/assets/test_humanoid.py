@@ -114,5 +114,75 @@ def test_the_action_torque_benchmark_scales_amps_joints_by_our_own_rule(model):
         assert hinge_offset_scale(model.joint(joint).name, *model.jnt_range[joint])[1] == pytest.approx(scales[a])
     table = bench.torque_table()
     assert table.count("\n") == len(bench.AMP) + 1  # a row for every AMP joint of ours
-    # AMP's right hip x: 500 x 1.2 x 100 deg of ours against 300 x 1.2 x 60 deg
-    assert f"| right_hip_x | {500 * 1.2 * math.radians(100):.0f} | {300 * 1.2 * math.radians(60):.0f} |" in table
+    # AMP's right hip x: 300 x 1.2 x 60 deg against 500 x 1.2 x 100 deg of ours (deepmimic)
+    assert f"| right_hip_x | {300 * 1.2 * math.radians(60):.0f} | {500 * 1.2 * math.radians(100):.0f} |" in table
+
+
+def test_actuations_are_named_and_an_unknown_one_is_refused():
+    from tasktokens.assets.humanoid import ACTUATIONS, DEFAULT_ACTUATION, get_actuation
+    from tasktokens.names import ACTUATION_NAMES
+
+    assert tuple(ACTUATIONS) == ACTUATION_NAMES and DEFAULT_ACTUATION == "deepmimic"
+    with pytest.raises(ValueError, match="unknown actuation 'soft'.*amp.*deepmimic"):
+        get_actuation("soft")
+    with pytest.raises(ValueError, match="unknown actuation"):
+        humanoid_xml(actuation="soft")
+
+
+def test_the_default_actuation_is_deepmimics_gains_on_the_joint_ranges(model):
+    """Every shipped checkpoint was trained on it: hips and knees 500, ankles and shoulders 400,
+    torque limits half the gain, the action scale from the joints' own ranges."""
+    gains = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, model.actuator_trnid[a, 0]): model.actuator_gainprm[a, 0]
+             for a in range(model.nu)}
+    assert gains["right_hip_x"] == gains["left_knee"] == 500 and gains["left_ankle_z"] == gains["right_shoulder_y"] == 400
+    assert gains["abdomen_x"] == 1000 and gains["neck_z"] == 100 and gains["right_elbow"] == 300
+    np.testing.assert_allclose(model.actuator_forcerange[:, 1], model.actuator_gainprm[:, 0] / 2)
+
+
+def test_the_amp_actuation_softens_the_gains_not_the_body():
+    """AMP's gains and a narrower action scale; the torque limits, masses and joint ranges stay."""
+    soft, default = humanoid_model("amp"), humanoid_model()
+    ratio = soft.actuator_gainprm[:, 0] / default.actuator_gainprm[:, 0]
+    assert 0.5 <= ratio.min() and ratio.max() <= 0.6
+    np.testing.assert_array_equal(soft.actuator_forcerange, default.actuator_forcerange)
+    np.testing.assert_array_equal(soft.jnt_range, default.jnt_range)
+    np.testing.assert_array_equal(soft.body_mass, default.body_mass)
+    for a in range(soft.nu):  # stability: armature still follows the (softer) gain
+        dof = soft.jnt_dofadr[soft.actuator_trnid[a, 0]]
+        assert soft.dof_armature[dof] == pytest.approx(ARMATURE_FACTOR * soft.actuator_gainprm[a, 0] * TIMESTEP**2, rel=1e-3)
+    (_, narrow), (_, wide) = action_offset_scale(soft, "amp"), action_offset_scale(default)
+    assert all(n <= w for n, w in zip(narrow, wide)) and sum(narrow) < 0.9 * sum(wide)
+
+
+def test_the_amp_action_scale_reaches_every_pose_of_the_motion_set():
+    """The amp actuation sets its action scale from limits that admit every frame of motion set v2
+    and its mirrors: a narrower scale than the clips need would leave poses no action can ask for."""
+    import json
+    from pathlib import Path
+
+    from tasktokens.assets.humanoid import get_actuation
+    from tasktokens.envs.motion import mirror_qpos
+
+    folder = Path(__file__).resolve().parents[2] / "tasktokens" / "data" / "motions_v2"
+    meta, arrays = json.loads((folder / "clips.json").read_text()), np.load(folder / "clips.npz")
+    names = meta["joint_names"]  # the hinges, in qpos order from qpos[7]
+    qpos = np.concatenate([q for c in meta["clips"] for q in (arrays[c], mirror_qpos(arrays[c], names))])
+    amp = get_actuation("amp")
+    for i, name in enumerate(names):
+        lo, hi = amp.scale_limits(name)
+        assert lo - 1e-9 <= qpos[:, 7 + i].min() and qpos[:, 7 + i].max() <= hi + 1e-9, name
+
+
+def test_the_amp_actuation_asks_about_amps_torque_per_unit_of_action():
+    """benchmarks/action_torque.py: our default asks 1.7-4.0x the torque AMP's humanoid asks for one
+    unit of action, the amp actuation 0.7-1.7x (the claim in assets/humanoid.py)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "action_torque.py"
+    spec = importlib.util.spec_from_file_location("action_torque", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    for actuation, (low, high) in (("deepmimic", (1.65, 4.05)), ("amp", (0.7, 1.75))):
+        ratios = [t / bench.amp_torque_per_action(n) for n, t in bench.torque_per_action(actuation).items()]
+        assert len(ratios) == len(bench.AMP) and low <= min(ratios) and max(ratios) <= high, (actuation, ratios)

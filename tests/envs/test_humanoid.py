@@ -25,6 +25,19 @@ def test_check_env_specs(motion, num_envs, transform):
     check_env_specs(env, seed=0)
 
 
+def test_the_amp_actuation_env_passes_the_spec_check_and_scales_actions_its_own_way(motion):
+    from tasktokens.assets.humanoid import action_offset_scale
+
+    env = make_env("tracking", 2, seed=0, motion=motion, actuation="amp")
+    check_env_specs(env, seed=0)
+    base = env.base_env
+    assert base.actuation == "amp" and base.model.actuator_gainprm[0, 0] == 600  # AMP's abdomen
+    np.testing.assert_allclose(base.action_offset_scale()[1], action_offset_scale(base.model, "amp")[1])
+    assert make_env("upright", 1).base_env.actuation == "deepmimic"
+    with pytest.raises(ValueError, match="unknown actuation 'stiff'"):
+        make_env("upright", 1, actuation="stiff")
+
+
 def _zeros(env):
     return torch.zeros(env.num_envs, env.model.nu)
 

@@ -97,3 +97,19 @@ def test_bfm_actors_refuse_an_env_that_rewrites_what_the_bfm_reads(motion):
     for build in (make_task_token_actor, make_jc_actor):
         with pytest.raises(ValueError, match="VecNorm.* rewrites observation, which the frozen BFM reads"):
             build(normalised, bfm)
+
+
+def test_bfm_actors_refuse_an_env_of_another_actuation(motion, tmp_path):
+    """A BFM acts through the gains it was distilled on; its checkpoint names them and the actor
+    builders refuse an env with others, naming both."""
+    from tasktokens.modules.actors import make_jc_actor
+    from tasktokens.modules.bfm import bfm_actuation, load_bfm, save_bfm
+
+    save_bfm(BehaviorFoundationModel(TINY), tmp_path / "amp.pt", actuation="amp")
+    bfm = load_bfm(tmp_path / "amp.pt")
+    assert bfm.actuation == bfm_actuation(tmp_path / "amp.pt") == "amp"
+    default = make_env("direction", 2, priors="jc", motion=motion)
+    for build in (make_task_token_actor, make_jc_actor):
+        with pytest.raises(ValueError, match="distilled on the 'amp' actuation; this env has 'deepmimic'"):
+            build(default, bfm)
+    make_jc_actor(make_env("direction", 2, priors="jc", motion=motion, actuation="amp"), bfm)

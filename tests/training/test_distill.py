@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from tasktokens.envs import make_env
-from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, bfm_inputs, load_bfm
+from tasktokens.modules.bfm import BFMConfig, BehaviorFoundationModel, bfm_inputs, load_bfm, save_bfm
 from tasktokens.modules.expert import make_tracking_expert
 from tasktokens.objectives.distillation import DistillationLoss, kl_coefficient, kl_residual
 from tasktokens.training.distill import DistillConfig, distill, rollout_action, student_mean, unmasked_future
@@ -98,10 +98,11 @@ def test_each_clip_is_labelled_by_its_assigned_expert(motion):
         ExpertPerClip(experts, torch.full((motion.num_clips,), 2))
 
 
-def test_cli_specialist_needs_a_known_clip(tmp_path, cli_fails):
-
+def test_cli_a_missing_expert_is_refused_by_name_before_anything_is_built(tmp_path, cli_fails):
+    """The expert is read first (it names the actuation the env is built with); an unknown
+    --specialist clip is refused too, in test_cli_distills_on_a_subset_of_clips."""
     cli_fails(["pretrain-distill", "--expert", str(tmp_path / "x.pt"), "--specialist", "moonwalk=x.pt",
-              "--run-dir", str(tmp_path)], "--specialist takes clips of")
+              "--run-dir", str(tmp_path)], "no checkpoint at .*x.pt")
 
 
 def test_cli_rollout_log_std_must_be_finite(tmp_path, capsys):
@@ -243,3 +244,20 @@ def test_cli_distills_on_a_subset_of_clips(tmp_path, cli_fails):
         cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "b"), *flags, flag, "0"], "expected a number > 0")
     cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "c"), "--clips", "walk", *flags,
                "--specialist", f"run={expert / 'checkpoint.pt'}"], "--specialist takes clips of")
+
+
+def test_a_student_is_distilled_on_its_experts_actuation_and_says_so(tmp_path, cli_fails):
+    """An expert of the amp actuation makes its student's rollouts on it and an amp BFM; a warm start
+    from a BFM of another actuation is refused."""
+    from tasktokens.cli import main
+
+    tiny = ["--envs", "4", "--horizon", "16", "--minibatch", "32", "--threads", "1", "--clips", "walk"]
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "expert"), "--frames", "64", "--hidden", "16",
+          "--actuation", "amp", *tiny])
+    flags = ["--expert", str(tmp_path / "expert" / "checkpoint.pt"), "--frames", "64", *tiny]
+    main(["pretrain-distill", "--run-dir", str(tmp_path / "student"), *flags])
+    assert load_bfm(tmp_path / "student" / "student.pt").actuation == "amp"
+    torch.manual_seed(0)
+    save_bfm(BehaviorFoundationModel(BFMConfig()), tmp_path / "default.pt")
+    cli_fails(["pretrain-distill", "--run-dir", str(tmp_path / "warm"), *flags, "--init", str(tmp_path / "default.pt")],
+              "distilled on the 'deepmimic' actuation, this run's expert on 'amp'")

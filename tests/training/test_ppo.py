@@ -219,6 +219,28 @@ def test_cli_expert_warm_starts_and_holds_a_fixed_sigma(tmp_path, capsys, cli_fa
     assert load_checkpoint(tmp_path / "c" / "checkpoint.pt")["metadata"]["expert_resync"] is True
 
 
+def test_cli_expert_records_its_actuation_and_every_loader_keeps_to_it(tmp_path, capsys, cli_fails):
+    """--actuation amp: the checkpoint names it; eval-tracking builds its env from it; resuming or
+    warm-starting on another actuation, or loading the expert into another's env, is refused."""
+    from tasktokens.cli import main
+    from tasktokens.modules.expert import load_tracking_expert
+
+    tiny = ["--clips", "walk", "--envs", "4", "--horizon", "16", "--minibatch", "32", "--hidden", "16", "--threads", "1"]
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "a"), "--frames", "64", "--actuation", "amp", *tiny])
+    checkpoint = tmp_path / "a" / "checkpoint.pt"
+    assert load_checkpoint(checkpoint)["metadata"]["actuation"] == "amp"
+    main(["eval-tracking", str(checkpoint), "--steps", "2"])
+    assert "== expert:" in capsys.readouterr().out
+    cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "a"), "--frames", "128", *tiny],
+              "trained on the 'amp' actuation; this env has 'deepmimic'")
+    cli_fails(["pretrain-expert", "--run-dir", str(tmp_path / "b"), "--frames", "64", "--init", str(checkpoint), *tiny],
+              "trained on the 'amp' actuation")
+    with pytest.raises(ValueError, match="trained on the 'amp' actuation"):
+        load_tracking_expert(checkpoint, make_env("tracking", 1))
+    main(["pretrain-expert", "--run-dir", str(tmp_path / "a"), "--frames", "128", "--actuation", "amp", *tiny])
+    assert "'frames': 128" in capsys.readouterr().out
+
+
 def test_the_default_loss_is_the_configs(tmp_path, monkeypatch):
     """One source of the loss settings: train_ppo without a loss builds make_ppo_loss from the config."""
     from tasktokens.objectives.ppo import TaskTokensPPOLoss

@@ -25,6 +25,20 @@ def test_every_method_trains(tmp_path, method):
     assert out["frames"] == 128
 
 
+@pytest.mark.parametrize("method", ["task_tokens", "ppo"])
+def test_a_run_takes_its_bfms_actuation_for_every_method(tmp_path, method):
+    """A run on a BFM of the amp actuation trains and evaluates on it, PPO from scratch too (one row
+    of the table, one humanoid); its checkpoint rebuilds the policy on that actuation."""
+    from tasktokens.checkpoints import load_checkpoint
+
+    torch.manual_seed(0)
+    save_bfm(BehaviorFoundationModel(TINY), tmp_path / "bfm.pt", actuation="amp")
+    train_task("direction", method, tmp_path / method, SMALL, bfm_path=tmp_path / "bfm.pt", progress=False)
+    assert load_checkpoint(tmp_path / method / "checkpoint.pt")["metadata"]["actuation"] == "amp"
+    policy = load_eval_policy(tmp_path / method / "checkpoint.pt", bfm_path=tmp_path / "bfm.pt")
+    assert policy.actuation == "amp" and policy.eval_env(2).base_env.actuation == "amp"
+
+
 def test_a_runs_networks_start_from_its_seed(tmp_path):
     from tasktokens.envs import make_env
 
@@ -117,8 +131,9 @@ def test_an_exported_policy_acts_as_its_checkpoint_and_cannot_be_resumed(trained
 def test_eval_policies_of_a_checkpoint_and_of_the_jc_baseline(trained):
     root, _ = trained
     checkpoint, bfm = root / "run" / "checkpoint.pt", root / "bfm.pt"
-    assert load_eval_policy(checkpoint)[1:] == ("direction", "task_tokens", "jc")
-    assert load_eval_policy(None, "reach", bfm)[1:] == ("reach", "jc_only", "jc")
+    assert load_eval_policy(checkpoint)[1:] == ("direction", "task_tokens", "jc", "deepmimic")
+    assert load_eval_policy(None, "reach", bfm)[1:] == ("reach", "jc_only", "jc", "deepmimic")
+    assert load_eval_policy(checkpoint).eval_env(2).base_env.actuation == "deepmimic"
     for both_or_neither in ((checkpoint, "direction"), (None, None)):
         with pytest.raises(ValueError, match="not both or neither"):
             load_eval_policy(*both_or_neither)
