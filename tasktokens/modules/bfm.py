@@ -278,10 +278,20 @@ def default_bfm_path() -> Path:
     return Path(str(resources.files("tasktokens") / "data" / "bfm" / "bfm.pt"))
 
 
+def _bfm_file(path: str | Path | None) -> Path:
+    """The BFM checkpoint's path (default: the shipped one), refused by name when it is missing."""
+    path = Path(path) if path is not None else default_bfm_path()
+    if not path.exists():
+        raise FileNotFoundError(f"no BFM checkpoint at {path}" + (
+            " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain-expert, then "
+            "tasktokens pretrain-distill, and pass its student.pt)" if path == default_bfm_path() else ""))
+    return path
+
+
 def bfm_actuation(path: str | Path | None = None) -> str:
     """The actuation a BFM checkpoint (default: the shipped one) acts through, without building it:
     the envs of a run on it are made before the BFM is loaded."""
-    return recorded_actuation(load_checkpoint(Path(path) if path is not None else default_bfm_path()))
+    return recorded_actuation(load_checkpoint(_bfm_file(path)))
 
 
 def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFoundationModel:
@@ -291,11 +301,7 @@ def load_bfm(path: str | Path | None = None, frozen: bool = True) -> BehaviorFou
     version, a config this code cannot build, weights that do not fit the config, and contents whose
     hash does not match the one recorded (a corrupted or edited file).
     """
-    path = Path(path) if path is not None else default_bfm_path()
-    if not path.exists():
-        raise FileNotFoundError(f"no BFM checkpoint at {path}" + (
-            " (the reference BFM is not shipped yet: pretrain one with tasktokens pretrain-expert, then "
-            "tasktokens pretrain-distill, and pass its student.pt)" if path == default_bfm_path() else ""))
+    path = _bfm_file(path)
     record = load_checkpoint(path)
     if "format_version" not in record:
         raise ValueError(f"{path} is not a BFM checkpoint (no format_version)")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasktokens.names import EVAL_METHODS, TRAINABLE_TASKS
+from tasktokens.names import DEFAULT_ACTUATION, EVAL_METHODS, TRAINABLE_TASKS
 from tasktokens.training.plots import plot_runs, read_runs
 
 LABELS = {"task_tokens": "Task Tokens (+J.C.)", "ppo": "PPO from scratch", "finetune": "full fine-tune",
@@ -95,6 +95,13 @@ def _bfm_hash(method: str, bfm_path: str | Path | None) -> str | None:
     return content_hash(load_bfm(bfm_path))[:12]
 
 
+def _ran_on(record: dict) -> str:
+    """The BFM a cell's eval ran (its hash's first digits; none for PPO), with the actuation in
+    brackets where it is not the default."""
+    actuation = record.get("actuation", DEFAULT_ACTUATION)
+    return (record.get("bfm") or "none") + ("" if actuation == DEFAULT_ACTUATION else f" ({actuation})")
+
+
 def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path | None = None,
              eval_envs: int = EVAL_WINDOWS, progress: bool = True) -> dict:
     """Train (or resume) and evaluate one cell; returns its eval.json record. Skipped when its
@@ -107,6 +114,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     from tasktokens.training.naturalness import NaturalnessReference
     from tasktokens.training.ppo import export_policy, whole_batches
     from tasktokens.training.task_eval import evaluate_task
+    from tasktokens.modules.bfm import bfm_actuation
     from tasktokens.training.task_tokens import load_eval_policy, train_task
 
     run_dir = cell.run_dir(root)
@@ -115,8 +123,8 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     training_seconds: float | None = 0.0  # J.C.-only trains nothing
     try:
         wanted = {"budget": 0 if cell.method == "jc_only" else frames, "bfm": _bfm_hash(cell.method, bfm_path),
-                  "eval_envs": eval_envs}
-        done = _read_json(run_dir / "eval.json")
+                  "eval_envs": eval_envs, "actuation": bfm_actuation(bfm_path)}  # PPO's too: no hash to tell it
+        done = {"actuation": DEFAULT_ACTUATION, **_read_json(run_dir / "eval.json")}  # older cells ran the default
         if all(done.get(k) == v for k, v in wanted.items()):
             if (run_dir / "checkpoint.pt").exists() and not (run_dir / "policy.pt").exists():
                 export_policy(run_dir / "checkpoint.pt", run_dir / "policy.pt")  # a cell done before exports
@@ -199,7 +207,7 @@ def aggregate(root: Path, cells_: list[Cell], frames: int | None = None) -> dict
                 "fall_rate": float(np.mean([e["fall_rate"] for e in done])) if done else None,
                 "naturalness": float(np.mean([e["naturalness"] for e in done])) if done and all(
                     "naturalness" in e for e in done) else None,
-                "bfm": ", ".join(sorted({e.get("bfm") or "none" for e in done})) if done else "-",
+                "bfm": ", ".join(sorted({_ran_on(e) for e in done})) if done else "-",
                 "dirs": [str(d) for d, e in zip(dirs, evals) if "success_rate" in e],
             }
         _convergence(table[task])
@@ -254,7 +262,8 @@ def write_table(table: dict, out: Path, command: str, bfm: str) -> None:
     """TABLE.md: one section per task, one row per method; and <table>_<task>_convergence.png beside it."""
     lines = ["# The paper's table on our stack", "",
              f"Every figure: `{command}` (the BFM of the Task Tokens, fine-tune and J.C.-only cells: {bfm}; each "
-             "row names the BFM its cells ran, by its hash's first 12 digits, none for PPO from scratch). Success "
+             "row names the BFM its cells ran, by its hash's first 12 digits, none for PPO from scratch, and the "
+             f"humanoid's actuation in brackets where it is not {DEFAULT_ACTUATION!r}). Success "
              f"(%) over the cells' seeds (mean +- population std), {EVAL_WINDOWS}+ evaluation windows per seed; the "
              "paper's figure (5 seeds, ~120M frames) beside it. Convergence: the frames a method's mean eval "
              "curve needs to reach 90% of Task Tokens' final success, over Task Tokens' own (>1: slower than "
