@@ -11,7 +11,8 @@ entry point and a vector entry point (the batched MuJoCo env itself, not copies 
 Observations are dicts of float32 arrays: the 223-d state ("observation"), the task goal and the
 pelvis/head positions the task encoder reads ("goal", "body_pos"), and with priors the prior
 tokens' inputs ("targets", "target_slots", "target_mask", "text", "text_mask"; bools as 0/1).
-Actions are in [-1, 1] per actuator. The vector env resets a finished sub-env in the same step
+Actions are in [-1, 1] per actuator, through the humanoid's `actuation` (a keyword of both entry
+points; the one a policy was trained on). The vector env resets a finished sub-env in the same step
 (gymnasium's SAME_STEP autoreset): that step returns the new episode's first observation and
 puts the last one in info["final_obs"].
 """
@@ -29,7 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from tasktokens import keys
 from tasktokens.envs.factory import make_env
 from tasktokens.envs.priors import TARGET_MASK, TARGET_SLOTS, TARGETS, TEXT, TEXT_MASK
-from tasktokens.names import TRAINABLE_TASKS
+from tasktokens.names import DEFAULT_ACTUATION, TRAINABLE_TASKS
 
 OBSERVED = {"observation": keys.OBSERVATION, "goal": keys.TASK_GOAL, "body_pos": keys.TASK_BODY_POS}
 PRIORS = {"targets": TARGETS, "target_slots": TARGET_SLOTS, "target_mask": TARGET_MASK, "text": TEXT,
@@ -43,8 +44,8 @@ def _gym_id(task: str) -> str:
 class _Batched:
     """The torchrl env behind both gymnasium classes, and the conversion of its TensorDicts."""
 
-    def __init__(self, task: str, num_envs: int, priors: str, eval: bool, seed: int | None) -> None:
-        self.env = make_env(task, num_envs, seed=seed, priors=priors, eval=eval)
+    def __init__(self, task: str, num_envs: int, priors: str, eval: bool, seed: int | None, actuation: str) -> None:
+        self.env = make_env(task, num_envs, seed=seed, priors=priors, eval=eval, actuation=actuation)
         self.entries = {**OBSERVED, **(PRIORS if priors != "none" else {})}
         specs = self.env.observation_spec
         self.shapes = {name: tuple(specs[key].shape[1:]) for name, key in self.entries.items()}
@@ -78,8 +79,8 @@ class HumanoidVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, task: str = "direction", num_envs: int = 1, priors: str = "none", eval: bool = False,
-                 seed: int | None = None) -> None:
-        self.batched = _Batched(task, num_envs, priors, eval, seed)
+                 seed: int | None = None, actuation: str = DEFAULT_ACTUATION) -> None:
+        self.batched = _Batched(task, num_envs, priors, eval, seed, actuation)
         self.num_envs = num_envs
         self.single_observation_space = self.batched.space(())
         self.observation_space = self.batched.space((num_envs,))
@@ -107,8 +108,9 @@ class HumanoidGymEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, task: str = "direction", priors: str = "none", eval: bool = False) -> None:
-        self.batched = _Batched(task, 1, priors, eval, None)
+    def __init__(self, task: str = "direction", priors: str = "none", eval: bool = False,
+                 actuation: str = DEFAULT_ACTUATION) -> None:
+        self.batched = _Batched(task, 1, priors, eval, None, actuation)
         self.observation_space = self.batched.space(())
         self.action_space = spaces.Box(-1.0, 1.0, (self.batched.env.action_spec.shape[-1],), np.float32)
 

@@ -41,3 +41,11 @@ def test_the_vector_env_is_the_batched_env_and_resets_in_the_same_step():
     first = done.argmax()
     assert not np.array_equal(info["final_obs"]["observation"][first], obs["observation"][first])
     envs.close()
+
+
+def test_both_entry_points_take_the_actuation():
+    one = gymnasium.make("tasktokens/Reach-v0", actuation="amp", disable_env_checker=True)
+    many = gymnasium.make_vec("tasktokens/Reach-v0", num_envs=2, actuation="amp")
+    assert one.unwrapped.batched.env.base_env.actuation == many.batched.env.base_env.actuation == "amp"
+    assert gymnasium.make("tasktokens/Reach-v0", disable_env_checker=True).unwrapped.batched.env.base_env.actuation == "deepmimic"
+    many.close()
