@@ -166,10 +166,11 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     _stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
-    actuation = recorded_actuation(load_checkpoint(args.expert))  # the student acts on its expert's humanoid
+    record = load_checkpoint(args.expert)
+    actuation = recorded_actuation(record)  # the student acts on its expert's humanoid
     env = make_env("tracking", args.envs, seed=args.seed, priors="jc+text",
                    motion=MotionLibrary(args.clips, path=args.motion), actuation=actuation)
-    expert = make_labeller(env, args.expert, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
+    expert = make_labeller(env, record, [_specialist(entry) for entry in args.specialist], args.expert_hidden)
     torch.manual_seed(args.seed)  # the student's initialisation follows --seed, not the process
     student = BehaviorFoundationModel(BFMConfig.paper() if args.paper else BFMConfig())
     resume = _resume(args, args.run_dir, "distill_state.pt")

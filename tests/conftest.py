@@ -36,6 +36,21 @@ def tiny_bfm_path(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="session")
+def tiny_amp_bfm_path(tmp_path_factory):
+    """A tiny random BFM of the amp actuation (assets/humanoid.py), as a distillation on it saves one."""
+    import torch
+
+    from tasktokens.modules import BFMConfig, BehaviorFoundationModel, save_bfm
+
+    torch.manual_seed(0)
+    model = BehaviorFoundationModel(BFMConfig.tiny())
+    model.actuation = "amp"
+    path = tmp_path_factory.mktemp("bfm") / "tiny_amp_bfm.pt"
+    save_bfm(model, path)
+    return path
+
+
 @pytest.fixture
 def cli_fails(capsys):
     """`cli_fails(argv, pattern)`: the command exits with code 2 and one stderr line matching pattern."""

@@ -256,17 +256,16 @@ def content_hash(model: BehaviorFoundationModel) -> str:
     return digest.hexdigest()
 
 
-def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | None = None,
-             actuation: str = DEFAULT_ACTUATION) -> str:
-    """Write config, weights (normaliser statistics included), metrics, the content hash and the
-    actuation it was distilled on (the humanoid's gains and action scale, which it acts through)."""
+def save_bfm(model: BehaviorFoundationModel, path: str | Path, metrics: dict | None = None) -> str:
+    """Write config, weights (normaliser statistics included), metrics, the content hash and
+    `model.actuation`, the humanoid's gains and action scale it was distilled on and acts through."""
     record = {
         "format_version": FORMAT_VERSION,
         "config": asdict(model.config),
         "state_dict": model.state_dict(),
         "metrics": metrics or {},
         "hash": content_hash(model),
-        "actuation": actuation,
+        "actuation": model.actuation,
     }
     atomic_save(record, path)
     return record["hash"]

@@ -191,7 +191,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     optimizer = torch.optim.Adam(student.parameters(), lr=config.lr)
     frames = 0
     actuation = env_actuation(env) or DEFAULT_ACTUATION
-    student.actuation = actuation
+    student.actuation = actuation  # what save_bfm records
     if resume and state_path.exists():
         saved = load_bfm(student_path, frozen=False)
         if saved.config != student.config:
@@ -234,7 +234,7 @@ def _distill(env, expert, student: BehaviorFoundationModel, config: DistillConfi
     def save() -> None:
         if not leader:
             return
-        save_bfm(student, student_path, metrics={"frames": frames, **stats}, actuation=actuation)
+        save_bfm(student, student_path, metrics={"frames": frames, **stats})
         atomic_save({"optimizer": optimizer.state_dict(), "env": env_state_dict(env), "frames": frames,
                      "config": asdict(config)}, state_path)
 

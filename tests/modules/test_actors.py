@@ -99,15 +99,14 @@ def test_bfm_actors_refuse_an_env_that_rewrites_what_the_bfm_reads(motion):
             build(normalised, bfm)
 
 
-def test_bfm_actors_refuse_an_env_of_another_actuation(motion, tmp_path):
+def test_bfm_actors_refuse_an_env_of_another_actuation(motion, tiny_amp_bfm_path):
     """A BFM acts through the gains it was distilled on; its checkpoint names them and the actor
     builders refuse an env with others, naming both."""
     from tasktokens.modules.actors import make_jc_actor
-    from tasktokens.modules.bfm import bfm_actuation, load_bfm, save_bfm
+    from tasktokens.modules.bfm import bfm_actuation, load_bfm
 
-    save_bfm(BehaviorFoundationModel(TINY), tmp_path / "amp.pt", actuation="amp")
-    bfm = load_bfm(tmp_path / "amp.pt")
-    assert bfm.actuation == bfm_actuation(tmp_path / "amp.pt") == "amp"
+    bfm = load_bfm(tiny_amp_bfm_path)
+    assert bfm.actuation == bfm_actuation(tiny_amp_bfm_path) == "amp"
     default = make_env("direction", 2, priors="jc", motion=motion)
     for build in (make_task_token_actor, make_jc_actor):
         with pytest.raises(ValueError, match="distilled on the 'amp' actuation; this env has 'deepmimic'"):

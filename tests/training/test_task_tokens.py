@@ -26,16 +26,14 @@ def test_every_method_trains(tmp_path, method):
 
 
 @pytest.mark.parametrize("method", ["task_tokens", "ppo"])
-def test_a_run_takes_its_bfms_actuation_for_every_method(tmp_path, method):
+def test_a_run_takes_its_bfms_actuation_for_every_method(tmp_path, method, tiny_amp_bfm_path):
     """A run on a BFM of the amp actuation trains and evaluates on it, PPO from scratch too (one row
     of the table, one humanoid); its checkpoint rebuilds the policy on that actuation."""
     from tasktokens.checkpoints import load_checkpoint
 
-    torch.manual_seed(0)
-    save_bfm(BehaviorFoundationModel(TINY), tmp_path / "bfm.pt", actuation="amp")
-    train_task("direction", method, tmp_path / method, SMALL, bfm_path=tmp_path / "bfm.pt", progress=False)
+    train_task("direction", method, tmp_path / method, SMALL, bfm_path=tiny_amp_bfm_path, progress=False)
     assert load_checkpoint(tmp_path / method / "checkpoint.pt")["metadata"]["actuation"] == "amp"
-    policy = load_eval_policy(tmp_path / method / "checkpoint.pt", bfm_path=tmp_path / "bfm.pt")
+    policy = load_eval_policy(tmp_path / method / "checkpoint.pt", bfm_path=tiny_amp_bfm_path)
     assert policy.actuation == "amp" and policy.eval_env(2).base_env.actuation == "amp"
 
 
