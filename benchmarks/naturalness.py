@@ -27,6 +27,8 @@ from tasktokens.envs import MotionLibrary, make_env
 from tasktokens.envs.tasks.common import WALK_STARTS
 from tasktokens.envs.observations import heading, state_observation
 from tasktokens.modules.expert import load_tracking_expert
+from tasktokens.modules.frozen import bfm_hashes
+from tasktokens.names import DEFAULT_ACTUATION
 from tasktokens.training.naturalness import NaturalnessReference
 from tasktokens.training.task_eval import evaluate_task
 from tasktokens.training.task_tokens import load_eval_policy, make_eval_env
@@ -57,8 +59,11 @@ def tracking_expert(reference: NaturalnessReference, num_envs: int, steps: int) 
     return result["naturalness"], result["fall_rate"]
 
 
-def on_direction(reference: NaturalnessReference, policy, num_envs: int, steps: int, priors: str) -> tuple[float, float]:
-    env = make_eval_env("direction", "jc_only" if priors == "jc" else "ppo", priors, num_envs, 0, steps)
+def on_direction(reference: NaturalnessReference, policy, num_envs: int, steps: int, priors: str,
+                 actuation: str = DEFAULT_ACTUATION) -> tuple[float, float]:
+    """On the actuation the policy was trained on (the BFM's, for the J.C.-only row)."""
+    env = make_eval_env("direction", "jc_only" if priors == "jc" else "ppo", priors, num_envs, 0, steps,
+                        actuation=actuation)
     result = evaluate_task(policy, env, naturalness=reference)
     return result["naturalness"], result["fall_rate"]
 
@@ -81,13 +86,15 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
     reference = NaturalnessReference()
-    bfm, *_ = load_eval_policy(None, "direction")
-    ppo, *_ = load_eval_policy(PPO)
+    bfm, ppo = load_eval_policy(None, "direction"), load_eval_policy(PPO)
+    bfm_hash = bfm_hashes(bfm.actor)[0][:8]
     rows = [
         ("clip playback through the simulator (walks, turns)", playback(reference, args.envs, args.steps)),
         ("stage-1 expert tracking the walks and turns", tracking_expert(reference, args.envs, args.steps)),
-        ("frozen BFM (9792de91), J.C. only on Direction", on_direction(reference, bfm, args.envs, args.steps, "jc")),
-        ("PPO from scratch on Direction (5M frames)", on_direction(reference, ppo, args.envs, args.steps, "none")),
+        (f"frozen BFM ({bfm_hash}, {bfm.actuation}), J.C. only on Direction",
+         on_direction(reference, bfm.actor, args.envs, args.steps, "jc", bfm.actuation)),
+        ("PPO from scratch on Direction (5M frames)",
+         on_direction(reference, ppo.actor, args.envs, args.steps, "none", ppo.actuation)),
         ("random actions", on_direction(reference, constant_or_random("random"), args.envs, args.steps, "none")),
         ("zero action (mid-range pose held: falls)", on_direction(reference, constant_or_random("zero"), args.envs,
                                                                   args.steps, "none")),
