@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from tasktokens.names import ACTUATION_NAMES, DEFAULT_ACTUATION, EVAL_METHODS, METHODS, TRAINABLE_TASKS
+from tasktokens.stopping import interrupt_behind, stop_on_sigterm
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -88,17 +89,6 @@ def _add_resume_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
 
 
-def _stop_on_sigterm() -> None:
-    """Turn SIGTERM (what `kill` and session ends send) into SystemExit, so that training loops
-    run their `finally` and write a last checkpoint."""
-    import signal
-
-    def stop(signum, frame):
-        raise SystemExit(f"stopped by signal {signum}")
-
-    signal.signal(signal.SIGTERM, stop)
-
-
 def _pretrain_expert(args: argparse.Namespace) -> None:
     import torch
 
@@ -108,7 +98,7 @@ def _pretrain_expert(args: argparse.Namespace) -> None:
     from tasktokens.training.distributed import init_from_env
     from tasktokens.training.ppo import PPOConfig, read_training_checkpoint, train_ppo
 
-    _stop_on_sigterm()
+    stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     env = make_env("tracking", args.envs, seed=args.seed, motion=MotionLibrary(args.clips, path=args.motion),
@@ -163,7 +153,7 @@ def _pretrain_distill(args: argparse.Namespace) -> None:
     from tasktokens.training.distill import DistillConfig, distill
     from tasktokens.training.distributed import init_from_env
 
-    _stop_on_sigterm()
+    stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     record = load_checkpoint(args.expert)
@@ -364,7 +354,7 @@ def _train(args: argparse.Namespace) -> None:
     from tasktokens.training.distributed import init_from_env, is_leader
     from tasktokens.training.task_tokens import TaskTokensConfig, train_task
 
-    _stop_on_sigterm()
+    stop_on_sigterm()
     init_from_env()  # under torchrun: one rank of a data-parallel run
     _set_threads(args.threads)
     config = TaskTokensConfig.paper() if args.paper else TaskTokensConfig()
@@ -567,7 +557,7 @@ def _table(args: argparse.Namespace) -> None:
     from tasktokens.training import table as tb
     from tasktokens.training.task_tokens import TaskTokensConfig
 
-    _stop_on_sigterm()
+    stop_on_sigterm()
     _set_threads(args.threads)
     root, out = Path(args.root), Path(args.out)
     cells = tb.cells(args.tasks, args.methods, args.seeds, args.other_seeds)
@@ -897,8 +887,11 @@ def main(argv: list[str] | None = None) -> None:
     try:
         _writable(getattr(args, "out", None))
         args.func(args)
-    except expected as e:
-        if args.debug:
+    except Exception as e:
+        stop = interrupt_behind(e)
+        if stop is not None:  # a SIGTERM or Ctrl-C that torchrl's cleanup turned into another error
+            raise stop from None
+        if args.debug or not isinstance(e, expected):
             raise
         print(f"tasktokens {args.command}: {_one_line(e)} (tasktokens --debug {args.command} ... shows the traceback)",
               file=sys.stderr)

@@ -12,6 +12,7 @@ import torch
 from tasktokens import checkpoints
 from tasktokens.checkpoints import CheckpointError, atomic_save, load_checkpoint, run_dir_lock
 from tasktokens.envs import make_env
+from tasktokens.stopping import interrupt_behind
 from tasktokens.training.loggers import drop_rows_after
 
 REAL_CHECKPOINT = Path(__file__).resolve().parents[1] / "reference_runs" / "direction" / "ppo" / "checkpoint.pt"
@@ -122,6 +123,36 @@ def test_debug_shows_the_traceback(tmp_path):
 
     with pytest.raises(CheckpointError):
         main(["--debug", "eval", str(_bad_file("empty", tmp_path)), "--envs", "1"])
+
+
+def _stopped_inside_a_loss(args) -> None:
+    try:
+        raise SystemExit("stopped by signal 15")  # what stopping.stop_on_sigterm raises
+    except SystemExit:  # torchrl's loss, on its way out of the interrupted call
+        raise RuntimeError("Converting a tensordict to boolean value is not permitted")
+
+
+def test_a_stop_that_torchrl_turned_into_another_error_exits_as_the_stop(monkeypatch):
+    from tasktokens.cli import main
+
+    monkeypatch.setattr("tasktokens.cli._pretrain_expert", _stopped_inside_a_loss)
+    with pytest.raises(SystemExit, match="signal 15") as stop:
+        main(["pretrain-expert"])
+    assert stop.value.__cause__ is None and stop.value.__suppress_context__  # no chained traceback
+
+
+def test_interrupt_behind_finds_only_a_stop():
+    try:
+        _stopped_inside_a_loss(None)
+    except RuntimeError as e:
+        assert isinstance(interrupt_behind(e), SystemExit)
+    try:
+        try:
+            raise KeyError("a")
+        except KeyError:
+            raise ValueError("b")
+    except ValueError as e:
+        assert interrupt_behind(e) is None
 
 
 def test_a_full_disk_keeps_the_old_checkpoint_and_leaves_no_temp_file(tmp_path, monkeypatch):

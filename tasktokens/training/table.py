@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from tasktokens.names import DEFAULT_ACTUATION, EVAL_METHODS, TRAINABLE_TASKS
+from tasktokens.stopping import interrupt_behind
 from tasktokens.training.plots import plot_runs, read_runs
 
 LABELS = {"task_tokens": "Task Tokens (+J.C.)", "ppo": "PPO from scratch", "finetune": "full fine-tune",
@@ -145,7 +146,7 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
     except RunDirInUse as e:  # another `tasktokens table` runs this cell now: leave it to that one
         return {"status": "busy", "error": str(e)}
     except Exception as e:  # reported in the table, not dropped
-        stop = _interrupt_behind(e)
+        stop = interrupt_behind(e)
         if stop is not None:  # a stop (SIGTERM, Ctrl-C) that a library's cleanup turned into another error
             raise stop from e
         record.update(status="died", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(limit=5))
@@ -158,19 +159,6 @@ def run_cell(cell: Cell, root: Path, frames: int, config, bfm_path: str | Path |
            "task": cell.task, "method": cell.method, "seed": cell.seed}
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1))
     return out
-
-
-def _interrupt_behind(error: BaseException) -> BaseException | None:
-    """The SystemExit or KeyboardInterrupt (SIGTERM by cli._stop_on_sigterm, Ctrl-C) that `error` was
-    raised while handling, if any: torchrl's functional loss turns one raised inside it into a
-    RuntimeError on its way out, which would otherwise mark a healthy cell dead and run the next one."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        if not isinstance(error, Exception):
-            return error
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
-    return None
 
 
 def frames_to_reach(frames: list[float], curve: np.ndarray, level: float) -> float | None:

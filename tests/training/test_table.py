@@ -70,7 +70,7 @@ def test_a_cell_that_dies_is_recorded_and_reported(tmp_path):
 def test_a_stop_signal_turned_into_another_error_stops_the_table_without_marking_the_cell(tmp_path, monkeypatch):
     def stopped_inside_a_loss(*args, **kwargs):
         try:
-            raise SystemExit("stopped by signal 15")  # what cli._stop_on_sigterm raises
+            raise SystemExit("stopped by signal 15")  # what stopping.stop_on_sigterm raises
         except SystemExit:  # torchrl's functional loss, on its way out of the interrupted call
             raise RuntimeError("Converting a tensordict to boolean value is not permitted")
 
