@@ -141,18 +141,20 @@ def test_a_stop_that_torchrl_turned_into_another_error_exits_as_the_stop(monkeyp
     assert stop.value.__cause__ is None and stop.value.__suppress_context__  # no chained traceback
 
 
+def _error_while_handling_another() -> None:
+    try:
+        raise KeyError("a")
+    except KeyError:
+        raise ValueError("b")
+
+
 def test_interrupt_behind_finds_only_a_stop():
-    try:
+    with pytest.raises(RuntimeError) as stopped:
         _stopped_inside_a_loss(None)
-    except RuntimeError as e:
-        assert isinstance(interrupt_behind(e), SystemExit)
-    try:
-        try:
-            raise KeyError("a")
-        except KeyError:
-            raise ValueError("b")
-    except ValueError as e:
-        assert interrupt_behind(e) is None
+    assert isinstance(interrupt_behind(stopped.value), SystemExit)
+    with pytest.raises(ValueError) as failed:
+        _error_while_handling_another()
+    assert interrupt_behind(failed.value) is None
 
 
 def test_a_full_disk_keeps_the_old_checkpoint_and_leaves_no_temp_file(tmp_path, monkeypatch):
