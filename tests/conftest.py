@@ -69,3 +69,17 @@ def cli_fails(capsys):
         return err
 
     return fails
+
+
+def _stop_turned_into_another_error(*args, **kwargs) -> None:
+    try:
+        raise SystemExit("stopped by signal 15")  # what stopping.stop_on_sigterm raises
+    except SystemExit:  # torchrl's loss, on its way out of the interrupted call
+        raise RuntimeError("Converting a tensordict to boolean value is not permitted")
+
+
+@pytest.fixture
+def stop_inside_a_library():
+    """A callable (any arguments) that stops as SIGTERM does inside torchrl: the SystemExit turned
+    into a RuntimeError by the library's cleanup, the stop left as its context."""
+    return _stop_turned_into_another_error

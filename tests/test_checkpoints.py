@@ -12,16 +12,9 @@ def _ctrl_c():
     raise KeyboardInterrupt
 
 
-def _sigterm_inside_a_library():
-    """SIGTERM's SystemExit turned into another error by library code handling it (torchrl does)."""
-    try:
-        _sigterm()
-    except SystemExit:
-        raise RuntimeError("Converting a tensordict to boolean value is not permitted")
-
-
-@pytest.mark.parametrize("stop", [_sigterm, _ctrl_c, _sigterm_inside_a_library])
-def test_a_stopped_block_saves(stop):
+@pytest.mark.parametrize("stop", [_sigterm, _ctrl_c, "stop_inside_a_library"])
+def test_a_stopped_block_saves(stop, request):
+    stop = request.getfixturevalue(stop) if isinstance(stop, str) else stop
     saved = []
     with pytest.raises((SystemExit, KeyboardInterrupt, RuntimeError)):
         with save_at_exit(lambda: saved.append(1)):

@@ -125,17 +125,10 @@ def test_debug_shows_the_traceback(tmp_path):
         main(["--debug", "eval", str(_bad_file("empty", tmp_path)), "--envs", "1"])
 
 
-def _stopped_inside_a_loss(args) -> None:
-    try:
-        raise SystemExit("stopped by signal 15")  # what stopping.stop_on_sigterm raises
-    except SystemExit:  # torchrl's loss, on its way out of the interrupted call
-        raise RuntimeError("Converting a tensordict to boolean value is not permitted")
-
-
-def test_a_stop_that_torchrl_turned_into_another_error_exits_as_the_stop(monkeypatch):
+def test_a_stop_that_torchrl_turned_into_another_error_exits_as_the_stop(monkeypatch, stop_inside_a_library):
     from tasktokens.cli import main
 
-    monkeypatch.setattr("tasktokens.cli._pretrain_expert", _stopped_inside_a_loss)
+    monkeypatch.setattr("tasktokens.cli._pretrain_expert", stop_inside_a_library)
     with pytest.raises(SystemExit, match="signal 15") as stop:
         main(["pretrain-expert"])
     assert stop.value.__cause__ is None and stop.value.__suppress_context__  # no chained traceback
@@ -148,9 +141,9 @@ def _error_while_handling_another() -> None:
         raise ValueError("b")
 
 
-def test_interrupt_behind_finds_only_a_stop():
+def test_interrupt_behind_finds_only_a_stop(stop_inside_a_library):
     with pytest.raises(RuntimeError) as stopped:
-        _stopped_inside_a_loss(None)
+        stop_inside_a_library()
     assert isinstance(interrupt_behind(stopped.value), SystemExit)
     with pytest.raises(ValueError) as failed:
         _error_while_handling_another()

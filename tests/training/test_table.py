@@ -67,14 +67,9 @@ def test_a_cell_that_dies_is_recorded_and_reported(tmp_path):
     assert row["seeds"] == 0 and "no BFM checkpoint" in row["died"][0]
 
 
-def test_a_stop_signal_turned_into_another_error_stops_the_table_without_marking_the_cell(tmp_path, monkeypatch):
-    def stopped_inside_a_loss(*args, **kwargs):
-        try:
-            raise SystemExit("stopped by signal 15")  # what stopping.stop_on_sigterm raises
-        except SystemExit:  # torchrl's functional loss, on its way out of the interrupted call
-            raise RuntimeError("Converting a tensordict to boolean value is not permitted")
-
-    monkeypatch.setattr("tasktokens.training.task_tokens.train_task", stopped_inside_a_loss)
+def test_a_stop_signal_turned_into_another_error_stops_the_table_without_marking_the_cell(
+        tmp_path, monkeypatch, stop_inside_a_library):
+    monkeypatch.setattr("tasktokens.training.task_tokens.train_task", stop_inside_a_library)
     with pytest.raises(SystemExit, match="signal 15"):
         tb.run_cell(tb.Cell("direction", "ppo", 0), tmp_path, 64, SMALL, progress=False)
     assert not (tmp_path / "direction" / "ppo" / "seed0" / "cell.json").exists()
