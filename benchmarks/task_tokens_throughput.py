@@ -87,7 +87,7 @@ def main() -> None:
         rates = []
         for k in [0, *workers]:  # 0: the split loop
             end_to_end = k > 0
-            env = make_env("direction", config.num_envs, seed=0, priors=priors)
+            env = make_env("direction", config.num_envs, seed=0, priors=priors, actuation=bfm.actuation)
             actor = (make_task_token_actor(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
                      if method == "task_tokens"
                      else make_mlp_actor(env, config.mlp_hidden))
@@ -98,7 +98,7 @@ def main() -> None:
                     out = train_ppo(env, actor, critic, replace(config.ppo, total_frames=frames), tmp, resume=False,
                                     progress=False, loss=make_ppo_loss(actor, critic), collector_workers=k,
                                     env_factory=partial(make_env, "direction", config.num_envs // k, seed=0,
-                                                        priors=priors))
+                                                        priors=priors, actuation=bfm.actuation))
                 rates.append(out["frames"] / out["seconds"])
             else:
                 split = split_rates(env, actor, critic, config, args.iterations)

@@ -40,8 +40,9 @@ def _busy(stop) -> None:
 
 def _update_setup():
     config = TaskTokensConfig()
-    env = make_env("direction", config.num_envs, seed=0, priors="jc")
-    actor = make_task_token_actor(env, load_bfm(), config.encoder_hidden, log_std=config.bfm_log_std)
+    bfm = load_bfm()
+    env = make_env("direction", config.num_envs, seed=0, priors="jc", actuation=bfm.actuation)
+    actor = make_task_token_actor(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
     critic = make_critic(env, config.critic_hidden)
     loss, gae = make_ppo_loss(actor, critic, **config.ppo.loss_settings()), make_gae(critic)
     params = [p for m in (actor, critic) for p in m.parameters() if p.requires_grad]

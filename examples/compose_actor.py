@@ -48,8 +48,8 @@ try:
     prompt = Prompt(args.prompt)
 except ValueError as e:
     parser.error(str(e))
-env = make_env("direction", 8, seed=0, priors="jc")  # J.C. targets from the env, text from us
 bfm = load_bfm(args.bfm)
+env = make_env("direction", 8, seed=0, priors="jc", actuation=bfm.actuation)  # J.C. targets from the env, text from us
 goal_size = env.observation_spec[keys.TASK_GOAL].shape[-1]
 graph = TensorDictSequential(
     TensorDictModule(prompt, in_keys=[keys.OBSERVATION], out_keys=[TEXT, TEXT_MASK]),

@@ -25,8 +25,9 @@ parser.add_argument("--bfm", default=None, help="a BFM checkpoint (default: the 
 args = parser.parse_args()
 frames_per_batch, minibatch, epochs = args.envs * 32, min(512, args.envs * 32), 4
 
-env = make_env("direction", args.envs, seed=0, priors="jc")  # tasktokens
-actor = make_task_token_actor(env, load_bfm(args.bfm), log_std=-4.0)  # tasktokens
+bfm = load_bfm(args.bfm)  # tasktokens
+env = make_env("direction", args.envs, seed=0, priors="jc", actuation=bfm.actuation)  # tasktokens: the BFM's humanoid
+actor = make_task_token_actor(env, bfm, log_std=-4.0)  # tasktokens
 critic = make_critic(env, hidden=(512, 512))  # tasktokens
 value_norm = critic.module  # tasktokens: the critic's value normaliser (NormalizedValue), fed the targets below
 

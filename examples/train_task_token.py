@@ -19,9 +19,10 @@ parser.add_argument("--bfm", default=None, help="a BFM checkpoint (default: the 
 parser.add_argument("--run-dir", default="runs/example_direction", help="checkpoint, CSV logs and curves go here")
 args = parser.parse_args()
 
-env = make_env("direction", args.envs, seed=0, priors="jc")  # J.C. priors: a pelvis path along the goal
-eval_env = make_env("direction", args.eval_envs, seed=1, eval=True, priors="jc")
-actor = make_task_token_actor(env, load_bfm(args.bfm), log_std=-4.0)  # only its task encoder trains; the shipped
+bfm = load_bfm(args.bfm)
+env = make_env("direction", args.envs, seed=0, priors="jc", actuation=bfm.actuation)  # J.C. priors: a pelvis path along the goal
+eval_env = make_env("direction", args.eval_envs, seed=1, eval=True, priors="jc", actuation=bfm.actuation)
+actor = make_task_token_actor(env, bfm, log_std=-4.0)  # only its task encoder trains; the shipped
 # BFM falls under its own sigma (-2.9), not under exp(-4) (benchmarks/jc_survival.py)
 critic = make_critic(env, hidden=(512, 512))
 config = PPOConfig(total_frames=args.frames, frames_per_batch=args.envs * 32, minibatch=min(512, args.envs * 32),

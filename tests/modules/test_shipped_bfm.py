@@ -17,7 +17,7 @@ def test_the_shipped_bfm_loads_frozen_with_its_metrics(motion):
     assert report["hash"] == content_hash(bfm)  # the figures belong to these weights
     assert report["summary"]["full"] == {k: bfm.metrics["full"][k] for k in report["summary"]["full"]}
     assert report["training"]["distillation_frames"] == bfm.metrics["training"]["distillation_frames"] > 0
-    td = make_env("tracking", 8, seed=0, priors="jc+text", motion=motion).reset()
+    td = make_env("tracking", 8, seed=0, priors="jc+text", motion=motion, actuation=bfm.actuation).reset()
     with torch.no_grad():
         action = bfm(**bfm_inputs(td))
     assert action.shape == (8, 28) and torch.isfinite(action).all()

@@ -9,10 +9,12 @@ import numpy as np
 import torch
 import pytest
 
-from tasktokens.modules.bfm import bfm_inputs, load_bfm
+from tasktokens.modules.bfm import bfm_inputs, content_hash, load_bfm
 from tasktokens.training import controllability as ctl
 
-BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "bfm_controllability.py"
+ROOT = Path(__file__).resolve().parents[2]
+BENCHMARK = ROOT / "benchmarks" / "bfm_controllability.py"
+AUDITED_BFM = ROOT / "pretraining" / "distill" / "student.pt"  # 9792de91
 
 
 def test_asked_rollout_starts_standing_and_sets_the_ask(tiny_bfm_path):
@@ -26,14 +28,24 @@ def test_asked_rollout_starts_standing_and_sets_the_ask(tiny_bfm_path):
         ctl.start_library("lying")
 
 
-def test_the_shipped_bfm_has_the_audited_authority_and_latent_gain():
-    """The audit's figures (bfm-audit.md: 0.095 left vs right, z gain 0.003) on fewer states."""
-    bfm = load_bfm()
+def test_the_audited_bfm_keeps_its_authority_and_latent_gain():
+    """The audit's figures (bfm-audit.md: 0.095 left vs right, z gain 0.003) on fewer states, on the
+    BFM it measured (9792de91, shipped until 2026-12-25 and loadable by path)."""
+    bfm = load_bfm(AUDITED_BFM)
     env, td = ctl.walking_states(bfm, 16)
     same = ctl.prompt_authority(bfm, env, td, (1.0, 0.0), (1.0, 0.0))
     left_right = ctl.prompt_authority(bfm, env, td, (1.0, np.pi / 2), (1.0, -np.pi / 2))
     assert same == 0.0 and 0.06 < left_right < 0.13
     assert ctl.latent_gain(bfm, td) < 0.01
+
+
+def test_the_shipped_bfm_turns_on_its_prompt_where_the_audited_one_did_not():
+    """The must-show's authority (3 x PPO's sigma, 0.165) and a latent that moves the action more
+    than the audited BFM's, on the same few states."""
+    bfm = load_bfm()
+    env, td = ctl.walking_states(bfm, 16)
+    assert ctl.prompt_authority(bfm, env, td, (1.0, np.pi / 2), (1.0, -np.pi / 2)) >= 0.165
+    assert ctl.latent_gain(bfm, td) > 0.01
 
 
 @pytest.mark.slow
@@ -44,7 +56,7 @@ def test_the_benchmark_writes_every_row_for_each_bfm(tiny_bfm_path, tmp_path):
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     table = [line for line in results.read_text().splitlines() if line.startswith("| ")]
-    assert "shipped (9792de91)" in table[0] and "tiny_bfm.pt" in table[0]
+    assert f"shipped ({content_hash(load_bfm())[:8]})" in table[0] and "tiny_bfm.pt" in table[0]
     figures = [line.split(" | ")[0] for line in table[2:]]
     for needed in ("speed asked 3 m/s", "stop:", "turn 90 deg", "sigma exp(-2.9)", "turn left 90 vs right 90",
                    "KL(posterior", "z at the prior's sigma", "tracking full: v2 locomotion", "tracking sparse"):

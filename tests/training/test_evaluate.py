@@ -112,7 +112,7 @@ def test_tracking_figures_do_not_depend_on_the_thread_count(motion):
         runs = []
         for n in (1, 2):
             torch.set_num_threads(n)
-            runs.append(evaluate_tracking(bfm_policy(bfm, "sparse"), motion, 20))
+            runs.append(evaluate_tracking(bfm_policy(bfm, "sparse"), motion, 20, actuation=bfm.actuation))
     finally:
         torch.set_num_threads(threads)
     assert runs[0] == runs[1]  # every clip's error to the last bit

@@ -36,15 +36,16 @@ def test_a_cell_resumes_what_a_stopped_session_left_and_a_done_cell_is_skipped(t
     assert died["status"] == "died" and "more than the budget" in died["error"]
 
 
-def test_a_cell_is_redone_on_a_bfm_of_another_actuation_and_its_row_says_so(tmp_path, tiny_amp_bfm_path):
+def test_a_cell_is_redone_on_a_bfm_of_another_actuation_and_its_row_says_so(tmp_path, tiny_bfm_path,
+                                                                           tiny_amp_bfm_path):
     """PPO runs no BFM, so its cell's identity also holds the actuation the table's BFM names: a cell
     done on the default is not taken as done for an amp BFM (its checkpoint then refuses to resume
     on the other actuation, and the cell is reported, not retrained over)."""
     cell = tb.Cell("direction", "ppo", 0)
-    done = tb.run_cell(cell, tmp_path, 64, SMALL, eval_envs=1, progress=False)
+    done = tb.run_cell(cell, tmp_path, 64, SMALL, tiny_bfm_path, eval_envs=1, progress=False)
     assert done["actuation"] == "deepmimic"
     (cell.run_dir(tmp_path) / "eval.json").write_text(json.dumps({k: v for k, v in done.items() if k != "actuation"}))
-    assert tb.run_cell(cell, tmp_path, 64, SMALL, eval_envs=1, progress=False) == done  # from before: the default
+    assert tb.run_cell(cell, tmp_path, 64, SMALL, tiny_bfm_path, eval_envs=1, progress=False) == done  # the default
     other = tb.run_cell(cell, tmp_path, 64, SMALL, tiny_amp_bfm_path, eval_envs=1, progress=False)
     assert other["status"] == "died" and "trained on the 'deepmimic' actuation; this env has 'amp'" in other["error"]
     (cell.run_dir(tmp_path) / "eval.json").write_text(json.dumps({**done, "actuation": "amp"}))
