@@ -42,10 +42,10 @@ def collect(env, actor, steps: int):
 
 def one_update(method: str, config: TaskTokensConfig):
     """A function running one PPO update of `method` on one collected batch (warmed up)."""
-    bfm = load_bfm()  # PPO from scratch runs on its humanoid too, as in `tasktokens train`
+    # PPO from scratch runs on the shipped BFM's humanoid too, as in `tasktokens train`
     env = make_env("direction", config.num_envs, seed=0, priors="jc" if method == "task_tokens" else "none",
-                   actuation=bfm.actuation)
-    actor = (make_task_token_actor(env, bfm, config.encoder_hidden, log_std=config.bfm_log_std)
+                   actuation=bfm_module.bfm_actuation())
+    actor = (make_task_token_actor(env, load_bfm(), config.encoder_hidden, log_std=config.bfm_log_std)
              if method == "task_tokens" else make_mlp_actor(env, config.mlp_hidden))
     critic = make_critic(env, config.critic_hidden)
     actor.eval(), critic.eval()
